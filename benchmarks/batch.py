@@ -18,13 +18,9 @@ import argparse
 import os
 import platform
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from estimation import batch  # noqa: E402
+from calgraph.estimation import batch  # noqa: E402
 
 
 def sweep_spec(task: str, quick: bool) -> batch.SweepSpec:

@@ -7,16 +7,12 @@ Prints one markdown row per seed (a failed stage prints its error and the row st
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from datasets.demo_world import DemoConfig  # noqa: E402
-from estimation.demo import run_demo  # noqa: E402
-from estimation.errors import CalgraphError  # noqa: E402
+from calgraph.datasets.demo_world import DemoConfig  # noqa: E402
+from calgraph.estimation.demo import run_demo  # noqa: E402
+from calgraph.estimation.errors import CalgraphError  # noqa: E402
 
 
 def main() -> None:

@@ -42,17 +42,15 @@ from typing import Any  # noqa: E402
 import gtsam  # noqa: E402
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from datasets.handeye_opencv import opencv_hand_eye, opencv_robot_world  # noqa: E402
-from datasets.handeye_synth import make_random_session  # noqa: E402
-from datasets.handeye_types import HandEyeData, HandEyeSigmas  # noqa: E402
-from estimation import batch  # noqa: E402
-from estimation.conversions import invert_transform, pose_error  # noqa: E402
-from estimation.errors import CalgraphError  # noqa: E402
-from estimation.files import write_atomic  # noqa: E402
-from estimation.handeye import calibrate, camera_poses_from_points, stacked_jacobian  # noqa: E402
-from estimation.handeye_linear import LINEAR_METHODS, equation_terms, solve_linear  # noqa: E402
+from calgraph.datasets.handeye_opencv import opencv_hand_eye, opencv_robot_world  # noqa: E402
+from calgraph.datasets.handeye_synth import make_random_session  # noqa: E402
+from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas  # noqa: E402
+from calgraph.estimation import batch  # noqa: E402
+from calgraph.estimation.conversions import invert_transform, pose_error  # noqa: E402
+from calgraph.estimation.errors import CalgraphError  # noqa: E402
+from calgraph.estimation.files import write_atomic  # noqa: E402
+from calgraph.estimation.handeye import calibrate, camera_poses_from_points, stacked_jacobian  # noqa: E402
+from calgraph.estimation.handeye_linear import LINEAR_METHODS, equation_terms, solve_linear  # noqa: E402
 
 CV_HE = ("tsai", "park", "horaud", "andreff", "daniilidis")
 CV_RW = ("shah", "li")
@@ -253,12 +251,12 @@ def table(n: int, cells: dict[tuple[float, float, float], dict[str, Any]], kind:
 
 
 def real_data_table() -> str:
-    import datasets
+    from calgraph import datasets
 
     real = [d for d in datasets.list_datasets("handeye") if not d.name.startswith("handeye_synth") and d.available]
     if not real:
         return "_No real hand/eye dataset is registered on this branch: real-data spread not measured._"
-    from datasets.handeye_check import target_spread
+    from calgraph.datasets.handeye_check import target_spread
 
     lines = [
         "| dataset | method | spread rot rms / max (deg) | spread trans rms / max (mm) |",
@@ -295,7 +293,7 @@ def real_data_table() -> str:
 
 def factor_overhead(n: int = 20, reps: int = 50) -> str:
     """Linearisation time of the station CustomFactors vs as many native BetweenFactorPose3 (same graph size)."""
-    from estimation.handeye import X_KEY, Y_KEY, build_graph, hand_key
+    from calgraph.estimation.handeye import X_KEY, Y_KEY, build_graph, hand_key
 
     data = make_random_session(n, seed=7)
     X0, Y0 = solve_linear(data, "axyb")

@@ -24,17 +24,14 @@ import itertools
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from datasets.mapmerge_synth import make_scene  # noqa: E402
-from estimation import mapmerge as mm
-from estimation.alignment import umeyama  # noqa: E402
-from estimation.conversions import pose_error  # noqa: E402
+from calgraph.datasets.mapmerge_synth import make_scene  # noqa: E402
+from calgraph.estimation import mapmerge as mm
+from calgraph.estimation.alignment import umeyama  # noqa: E402
+from calgraph.estimation.conversions import pose_error  # noqa: E402
 
 COMBOS = list(itertools.product(["all", "overlap"], ["fixed", "gradual"], ["fixed", "variable"]))
 

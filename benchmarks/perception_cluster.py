@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,10 +24,8 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from datasets.cluster_synth import make_blobs  # noqa: E402
-from perception.mountain import (  # noqa: E402
+from calgraph.datasets.cluster_synth import make_blobs  # noqa: E402
+from calgraph.perception.mountain import (  # noqa: E402
     FuzzyCMeans,
     MountainClustering,
     SubtractiveClustering,

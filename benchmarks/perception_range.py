@@ -16,18 +16,15 @@ and saves ``docs/img/perception_range.png``.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from datasets.flow_synth import make_sequence  # noqa: E402
-from estimation.conversions import invert_transform  # noqa: E402
-from perception.flow_range import (  # noqa: E402
+from calgraph.datasets.flow_synth import make_sequence  # noqa: E402
+from calgraph.estimation.conversions import invert_transform  # noqa: E402
+from calgraph.perception.flow_range import (  # noqa: E402
     CameraVelocity,
     camera_model,
     fuse_inverse_range,

@@ -22,16 +22,14 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 # this file is named like the package it benchmarks: drop its own folder from the path
-sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
-sys.path.insert(0, str(ROOT))
 
-from datasets.planning_synth import random_map, random_moving_scene, random_queries  # noqa: E402
-from planning.estar import plan_moving  # noqa: E402
-from planning.geometry import inflate  # noqa: E402
-from planning.problem import MovingObstacle, MovingProblem, obstacle_map, problem_from_dict  # noqa: E402
-from planning.verify import moving_path_collisions, static_path_collisions  # noqa: E402
-from planning.vgraph import VisibilityGraph  # noqa: E402
-from planning.vstar import VStarPlanner  # noqa: E402
+from calgraph.datasets.planning_synth import random_map, random_moving_scene, random_queries  # noqa: E402
+from calgraph.planning.estar import plan_moving  # noqa: E402
+from calgraph.planning.geometry import inflate  # noqa: E402
+from calgraph.planning.problem import MovingObstacle, MovingProblem, obstacle_map, problem_from_dict  # noqa: E402
+from calgraph.planning.verify import moving_path_collisions, static_path_collisions  # noqa: E402
+from calgraph.planning.vgraph import VisibilityGraph  # noqa: E402
+from calgraph.planning.vstar import VStarPlanner  # noqa: E402
 
 RADIUS = 0.2
 

@@ -24,12 +24,10 @@ from pathlib import Path
 import gtsam
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from datasets.gtsam_data import gtsam_data_dir, shared_posegraph_dir  # noqa: E402
-from datasets.posegraph_io import PoseGraph, read_g2o, read_posegraph  # noqa: E402
-from estimation.certify import certify  # noqa: E402
-from estimation.posegraph import solve_and_certify, solve_posegraph  # noqa: E402
+from calgraph.datasets.gtsam_data import gtsam_data_dir, shared_posegraph_dir  # noqa: E402
+from calgraph.datasets.posegraph_io import PoseGraph, read_g2o, read_posegraph  # noqa: E402
+from calgraph.estimation.certify import certify  # noqa: E402
+from calgraph.estimation.posegraph import solve_and_certify, solve_posegraph  # noqa: E402
 
 PUBLISHED = {"manhattan": 6.432e3, "CSAIL": 3.170e1, "intel": 5.235e1, "sphere2500": 1.687e3}
 SHIPPED = [

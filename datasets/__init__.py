@@ -5,14 +5,14 @@
 ['CSAIL']
 """
 
-from datasets import cluster_synth as _cluster_synth  # noqa: F401  (registers its datasets)
-from datasets import flow_synth as _flow_synth  # noqa: F401  (registers its datasets)
-from datasets import gtsam_data as _gtsam_data  # noqa: F401  (registers its datasets)
-from datasets import handeye_arm as _handeye_arm  # noqa: F401  (registers its datasets)
-from datasets import handeye_real as _handeye_real  # noqa: F401  (registers its datasets)
-from datasets import handeye_synth as _handeye_synth  # noqa: F401  (registers its datasets)
-from datasets import mapmerge_synth as _mapmerge_synth  # noqa: F401  (registers its datasets)
-from datasets import planning_synth as _planning_synth  # noqa: F401  (registers its datasets)
-from datasets.registry import DatasetInfo, info, list_datasets, load, register
+from calgraph.datasets import cluster_synth as _cluster_synth  # noqa: F401  (registers its datasets)
+from calgraph.datasets import flow_synth as _flow_synth  # noqa: F401  (registers its datasets)
+from calgraph.datasets import gtsam_data as _gtsam_data  # noqa: F401  (registers its datasets)
+from calgraph.datasets import handeye_arm as _handeye_arm  # noqa: F401  (registers its datasets)
+from calgraph.datasets import handeye_real as _handeye_real  # noqa: F401  (registers its datasets)
+from calgraph.datasets import handeye_synth as _handeye_synth  # noqa: F401  (registers its datasets)
+from calgraph.datasets import mapmerge_synth as _mapmerge_synth  # noqa: F401  (registers its datasets)
+from calgraph.datasets import planning_synth as _planning_synth  # noqa: F401  (registers its datasets)
+from calgraph.datasets.registry import DatasetInfo, info, list_datasets, load, register
 
 __all__ = ["DatasetInfo", "info", "list_datasets", "load", "register"]

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.registry import DatasetInfo, register
-from estimation.errors import InputError
+from calgraph.datasets.registry import DatasetInfo, register
+from calgraph.estimation.errors import InputError
 
 __all__ = ["ClusterData", "make_blobs", "load_points_csv", "EXAMPLES_DIR"]
 

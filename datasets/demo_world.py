@@ -26,17 +26,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.flow_synth import FlowScene, Plane, Sphere, render, textured_scene
-from datasets.handeye_arm import make_arm_session
-from datasets.handeye_types import HandEyeData, HandEyeSigmas
-from datasets.registry import DatasetInfo, register
-from estimation.conversions import (
+from calgraph.datasets.flow_synth import FlowScene, Plane, Sphere, render, textured_scene
+from calgraph.datasets.handeye_arm import make_arm_session
+from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
+from calgraph.datasets.registry import DatasetInfo, register
+from calgraph.estimation.conversions import (
     invert_transform,
     planar_pose_matrix,
     relative_planar,
     transform_from_rt,
 )
-from estimation.errors import InputError
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "DemoConfig",

@@ -23,9 +23,9 @@ from functools import partial
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from datasets.registry import DatasetInfo, register
-from estimation.conversions import as_transform, transform_from_twist
-from estimation.errors import InputError
+from calgraph.datasets.registry import DatasetInfo, register
+from calgraph.estimation.conversions import as_transform, transform_from_twist
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "Plane",

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from functools import cache, partial
 from pathlib import Path
 
-from datasets.posegraph_io import PoseGraph, read_posegraph
-from datasets.registry import DatasetInfo, register, shared_dir
+from calgraph.datasets.posegraph_io import PoseGraph, read_posegraph
+from calgraph.datasets.registry import DatasetInfo, register, shared_dir
 
 __all__ = [
     "gtsam_data_dir",

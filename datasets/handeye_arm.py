@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from datasets.handeye_synth import (
+from calgraph.datasets.handeye_synth import (
     DEFAULT_BOARD,
     DEFAULT_CAMERA,
     Chessboard,
@@ -42,10 +42,10 @@ from datasets.handeye_synth import (
     sample_views,
     session_from_views,
 )
-from datasets.handeye_types import HandEyeData, HandEyeSigmas
-from datasets.registry import DatasetInfo, register
-from estimation.conversions import invert_transform, transform_from_rt
-from estimation.errors import InputError
+from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
+from calgraph.datasets.registry import DatasetInfo, register
+from calgraph.estimation.conversions import invert_transform, transform_from_rt
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "DHParameters",

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from datasets.handeye_types import HandEyeData
-from estimation.conversions import invert_transform, rotation_angle, transform_from_rt
-from estimation.errors import InputError
+from calgraph.datasets.handeye_types import HandEyeData
+from calgraph.estimation.conversions import invert_transform, rotation_angle, transform_from_rt
+from calgraph.estimation.errors import InputError
 
 __all__ = ["PoseSpread", "predicted_Y", "mean_pose", "pose_spread", "target_spread"]
 

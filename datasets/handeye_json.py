@@ -49,10 +49,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.handeye_types import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
-from estimation.conversions import as_transform
-from estimation.errors import InputError
-from estimation.files import write_atomic
+from calgraph.datasets.handeye_types import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
+from calgraph.estimation.conversions import as_transform
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import write_atomic
 
 __all__ = ["MIN_STATIONS", "load_handeye_json", "save_handeye_json", "handeye_from_dict", "handeye_to_dict"]
 

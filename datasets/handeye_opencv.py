@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from datasets.handeye_types import HandEyeData
-from estimation.conversions import invert_transform, transform_from_rt
-from estimation.errors import InputError
+from calgraph.datasets.handeye_types import HandEyeData
+from calgraph.estimation.conversions import invert_transform, transform_from_rt
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "HAND_EYE_METHODS",

@@ -50,11 +50,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from datasets.handeye_synth import DEFAULT_BOARD, Chessboard, project_points
-from datasets.handeye_types import HandEyeData, HandEyeSigmas
-from datasets.registry import DatasetInfo, register, shared_dir
-from estimation.conversions import as_transform, invert_transform, transform_from_rt
-from estimation.errors import InputError
+from calgraph.datasets.handeye_synth import DEFAULT_BOARD, Chessboard, project_points
+from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
+from calgraph.datasets.registry import DatasetInfo, register, shared_dir
+from calgraph.estimation.conversions import as_transform, invert_transform, transform_from_rt
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "CameraInfo",

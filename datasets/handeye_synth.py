@@ -48,10 +48,10 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from datasets.handeye_types import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
-from datasets.registry import DatasetInfo, register
-from estimation.conversions import invert_transform, transform_from_rt
-from estimation.errors import InputError
+from calgraph.datasets.handeye_types import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
+from calgraph.datasets.registry import DatasetInfo, register
+from calgraph.estimation.conversions import invert_transform, transform_from_rt
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "MEASUREMENTS",

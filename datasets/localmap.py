@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation.conversions import as_transform
-from estimation.errors import InputError
-from estimation.files import write_atomic
+from calgraph.estimation.conversions import as_transform
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import write_atomic
 
 __all__ = [
     "StereoParams",

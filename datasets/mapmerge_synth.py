@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.gtsam_data import gtsam_data_dir
-from datasets.localmap import (
+from calgraph.datasets.gtsam_data import gtsam_data_dir
+from calgraph.datasets.localmap import (
     LocalMap,
     MapPair,
     StereoParams,
@@ -40,9 +40,9 @@ from datasets.localmap import (
     project_stereo,
     triangulate_stereo,
 )
-from datasets.registry import DatasetInfo, register
-from estimation.conversions import invert_transform, transform_from_rt
-from estimation.errors import InputError
+from calgraph.datasets.registry import DatasetInfo, register
+from calgraph.estimation.conversions import invert_transform, transform_from_rt
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "LAYOUTS",

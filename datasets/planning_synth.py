@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from shapely.geometry import Point, Polygon
 
-from datasets.registry import DatasetInfo, register
+from calgraph.datasets.registry import DatasetInfo, register
 
 __all__ = ["random_polygon", "random_map", "random_queries", "random_moving_scene"]
 

@@ -58,8 +58,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation.errors import InputError
-from estimation.files import write_atomic
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import write_atomic
 
 __all__ = [
     "Edge",

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from estimation.errors import InputError
+from calgraph.estimation.errors import InputError
 
 __all__ = ["DatasetInfo", "register", "load", "list_datasets", "info", "shared_dir"]
 

@@ -3,5 +3,3 @@
 Importing this package is cheap; the heavy modules (gtsam, casadi, rerun) are
 imported by the submodules that need them.
 """
-
-__version__ = "0.1.0"

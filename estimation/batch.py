@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from estimation.errors import CalgraphError, InputError
+from calgraph.estimation.errors import CalgraphError, InputError
 
 __all__ = [
     "TASKS",
@@ -100,8 +100,8 @@ _SPEC_KEYS = ("job", "params", "axes", "seeds", "repetitions")
 #: or as ``"module:function"`` (imported on first use, so importing this module stays cheap). The
 #: trial functions live in :mod:`estimation.trials`.
 TASKS: dict[str, Callable[..., Mapping[str, Any]] | str] = {
-    "linear_fit": "estimation.trials:linear_fit_trial",
-    "handeye_trial": "estimation.trials:handeye_trial",
+    "linear_fit": "calgraph.estimation.trials:linear_fit_trial",
+    "handeye_trial": "calgraph.estimation.trials:handeye_trial",
 }
 
 
@@ -286,7 +286,7 @@ def _resolve_function(job: str) -> Callable[..., Mapping[str, Any]] | None:
 
 
 def _is_cli_job(job: str) -> bool:
-    from estimation.cli import COMMANDS
+    from calgraph.estimation.cli import COMMANDS
 
     return job in COMMANDS and job not in ("batch", "batch-summary")
 
@@ -330,7 +330,7 @@ def _check_job(spec: SweepSpec, fn: Callable[..., Mapping[str, Any]] | None = No
     for k in first:
         if k in ("seed", "json", "quiet", "out", "spawn", "serve"):
             raise InputError(f"{k!r} is set by the batch runner", path=spec.path, field=where[k])
-    from estimation import cli
+    from calgraph.estimation import cli
 
     mod = importlib.import_module(cli.COMMANDS[spec.job])
     own = argparse.ArgumentParser(add_help=False)
@@ -395,7 +395,7 @@ class TaskError(CalgraphError):
 
 
 def _run_cli_task(task: Task) -> Mapping[str, Any]:
-    from estimation import cli
+    from calgraph.estimation import cli
 
     mod = importlib.import_module(cli.COMMANDS[task.job])
     records = getattr(mod, "RECORDS", True)
@@ -421,7 +421,7 @@ def _run_cli_task(task: Task) -> Mapping[str, Any]:
 
 
 def _flatten(x: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    from estimation.cli import to_jsonable
+    from calgraph.estimation.cli import to_jsonable
 
     out: dict[str, Any] = {}
     for k, v in x.items():
@@ -564,7 +564,7 @@ class _ResultsWriter:
             self.f.seek(truncate_at)
 
     def write(self, rec: dict[str, Any]) -> None:
-        from estimation.cli import to_jsonable
+        from calgraph.estimation.cli import to_jsonable
 
         self.f.write((json.dumps(to_jsonable(rec), sort_keys=True, allow_nan=False) + "\n").encode())
         self.f.flush()
@@ -1086,7 +1086,7 @@ def plot_metric(
         fig.savefig(buf, format="png")
     finally:
         plt.close(fig)
-    from estimation.files import write_atomic
+    from calgraph.estimation.files import write_atomic
 
     out = write_atomic(out, buf.getvalue(), field="--plot")
     return out

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from estimation.errors import InputError, SolverError
+from calgraph.estimation.errors import InputError, SolverError
 
 __all__ = [
     "skew",

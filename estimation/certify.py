@@ -34,8 +34,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from datasets.posegraph_io import PoseGraph, matrices_from_quat_xyzw
-from estimation.errors import InputError
+from calgraph.datasets.posegraph_io import PoseGraph, matrices_from_quat_xyzw
+from calgraph.estimation.errors import InputError
 
 __all__ = ["sesync_weights", "sesync_cost", "data_matrix", "Certificate", "certify", "rotations_translations"]
 

@@ -30,23 +30,23 @@ from typing import Any, NoReturn, TypeVar
 
 import numpy as np
 
-from estimation.errors import CalgraphError
-from estimation.state import SharedState
+from calgraph.estimation.errors import CalgraphError
+from calgraph.estimation.state import SharedState
 
 __all__ = ["main", "JobContext", "to_jsonable", "COMMANDS"]
 
 #: subcommand -> module defining it. Order is the order in ``--help``.
 COMMANDS: dict[str, str] = {
-    "demo": "estimation.job_demo",
-    "datasets": "estimation.job_datasets",
-    "range": "estimation.job_range",
-    "cluster": "estimation.job_cluster",
-    "handeye": "estimation.job_handeye",
-    "posegraph": "estimation.job_posegraph",
-    "plan": "estimation.job_plan",
-    "batch": "estimation.job_batch",
-    "batch-summary": "estimation.job_batch_summary",
-    "mapmerge": "estimation.job_mapmerge",
+    "demo": "calgraph.estimation.job_demo",
+    "datasets": "calgraph.estimation.job_datasets",
+    "range": "calgraph.estimation.job_range",
+    "cluster": "calgraph.estimation.job_cluster",
+    "handeye": "calgraph.estimation.job_handeye",
+    "posegraph": "calgraph.estimation.job_posegraph",
+    "plan": "calgraph.estimation.job_plan",
+    "batch": "calgraph.estimation.job_batch",
+    "batch-summary": "calgraph.estimation.job_batch_summary",
+    "mapmerge": "calgraph.estimation.job_mapmerge",
 }
 
 T = TypeVar("T")
@@ -114,7 +114,7 @@ def build_parser(modules: dict[str, ModuleType] | None = None) -> argparse.Argum
         description="Optimisation-centric calibration and estimation for robotics.",
         epilog="Every job writes a Rerun recording (open it with: rerun FILE.rrd).",
     )
-    from estimation import __version__
+    from calgraph import __version__
 
     parser.add_argument("--version", action="version", version=f"calgraph {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -148,7 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         if getattr(mod, "RECORDS", True):
-            from estimation.recording import make_blueprint, open_recording
+            from calgraph.estimation.recording import make_blueprint, open_recording
 
             views = getattr(mod, "VIEWS", None)
             sink = open_recording(

@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation.errors import InputError
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "as_transform",

@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.demo_world import DemoConfig, DemoWorld, capture_view, make_demo_world
-from datasets.localmap import LocalMap, StereoParams
-from datasets.posegraph_io import PoseGraph
-from estimation.conversions import (
+from calgraph.datasets.demo_world import DemoConfig, DemoWorld, capture_view, make_demo_world
+from calgraph.datasets.localmap import LocalMap, StereoParams
+from calgraph.datasets.posegraph_io import PoseGraph
+from calgraph.estimation.conversions import (
     compose_planar,
     invert_transform,
     planar_pose_from_matrix,
@@ -34,25 +34,25 @@ from estimation.conversions import (
     pose_error,
     relative_planar,
 )
-from estimation.handeye import HandEyeResult, calibrate
-from estimation.handeye_casadi import casadi_handeye
-from estimation.job_cluster import log_clusters
-from estimation.job_handeye import log_handeye
-from estimation.job_mapmerge import log_mapmerge
-from estimation.job_plan import log_plan
-from estimation.job_posegraph import log_posegraph
-from estimation.job_range import log_range
-from estimation.mapmerge import MatchConfig, MergeResult, merge_maps
-from estimation.metrics import ate
-from estimation.posegraph import PoseGraphSolution, solve_posegraph
-from estimation.state import SharedState
-from perception.flow_range import camera_model, range_from_flow, range_to_points
-from perception.mountain import MountainClustering
-from perception.pointcloud import fit_sphere, voxel_downsample
-from planning.estar import plan_moving
-from planning.problem import MovingObstacle, MovingProblem, PlanResult, StaticProblem
-from planning.verify import moving_path_collisions
-from planning.vstar import plan_static
+from calgraph.estimation.handeye import HandEyeResult, calibrate
+from calgraph.estimation.handeye_casadi import casadi_handeye
+from calgraph.estimation.job_cluster import log_clusters
+from calgraph.estimation.job_handeye import log_handeye
+from calgraph.estimation.job_mapmerge import log_mapmerge
+from calgraph.estimation.job_plan import log_plan
+from calgraph.estimation.job_posegraph import log_posegraph
+from calgraph.estimation.job_range import log_range
+from calgraph.estimation.mapmerge import MatchConfig, MergeResult, merge_maps
+from calgraph.estimation.metrics import ate
+from calgraph.estimation.posegraph import PoseGraphSolution, solve_posegraph
+from calgraph.estimation.state import SharedState
+from calgraph.perception.flow_range import camera_model, range_from_flow, range_to_points
+from calgraph.perception.mountain import MountainClustering
+from calgraph.perception.pointcloud import fit_sphere, voxel_downsample
+from calgraph.planning.estar import plan_moving
+from calgraph.planning.problem import MovingObstacle, MovingProblem, PlanResult, StaticProblem
+from calgraph.planning.verify import moving_path_collisions
+from calgraph.planning.vstar import plan_static
 
 __all__ = [
     "StageReport",
@@ -469,7 +469,7 @@ def planning_stage(
     log_plan(state, mproblem, estar, prefix="planning/moving")
     hits: list[tuple[float, int]] = []
     if estar.found:
-        from planning.geometry import inflate
+        from calgraph.planning.geometry import inflate
 
         inflated = [
             MovingObstacle(inflate([o.polygon], cfg.robot_radius_m)[0], o.times, o.offsets, o.final_velocity)

@@ -13,7 +13,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from estimation.errors import InputError
+from calgraph.estimation.errors import InputError
 
 __all__ = ["write_atomic"]
 

@@ -42,17 +42,17 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.handeye_types import HandEyeData, HandEyeSigmas
-from estimation.conversions import invert_transform, transform_from_rt
-from estimation.errors import DegenerateError, InputError
-from estimation.handeye_linear import (
+from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
+from calgraph.estimation.conversions import invert_transform, transform_from_rt
+from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.handeye_linear import (
     LINEAR_METHODS,
     check_handeye_data,
     equation_terms,
     so3_log,
     solve_linear,
 )
-from estimation.solve import optimize
+from calgraph.estimation.solve import optimize
 
 __all__ = [
     "RESIDUALS",
@@ -318,7 +318,7 @@ def _hand_sigmas(data: HandEyeData) -> FloatArray:
 
 def camera_poses_from_points(data: HandEyeData, residual: str) -> FloatArray:
     """Per-station ``T_cam_target`` (N, 4, 4) from points (Kabsch) or pixels (OpenCV PnP), for the initial guess."""
-    from estimation.alignment import umeyama
+    from calgraph.estimation.alignment import umeyama
 
     out = []
     for st in _stations(data, residual):

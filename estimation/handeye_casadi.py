@@ -18,11 +18,11 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.handeye_types import HandEyeData
-from estimation.casadi_lie import LeastSquaresResult, minimize, perturbed_pose, pose3_log, robust_cost
-from estimation.conversions import pose_error, transform_from_rt
-from estimation.errors import InputError
-from estimation.handeye import RESIDUALS, _dist5, _hand_sigmas, _station_sigmas, _stations
+from calgraph.datasets.handeye_types import HandEyeData
+from calgraph.estimation.casadi_lie import LeastSquaresResult, minimize, perturbed_pose, pose3_log, robust_cost
+from calgraph.estimation.conversions import pose_error, transform_from_rt
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.handeye import RESIDUALS, _dist5, _hand_sigmas, _station_sigmas, _stations
 
 __all__ = ["CrossCheck", "casadi_handeye"]
 

@@ -26,9 +26,9 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.handeye_types import SETUPS, HandEyeData
-from estimation.conversions import as_transform, invert_transform, rotation_angle, transform_from_rt
-from estimation.errors import DegenerateError, InputError
+from calgraph.datasets.handeye_types import SETUPS, HandEyeData
+from calgraph.estimation.conversions import as_transform, invert_transform, rotation_angle, transform_from_rt
+from calgraph.estimation.errors import DegenerateError, InputError
 
 __all__ = [
     "LINEAR_METHODS",

@@ -11,8 +11,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from estimation import batch
-from estimation.cli import JobContext
+from calgraph.estimation import batch
+from calgraph.estimation.cli import JobContext
 
 HELP = "run a sweep spec (YAML/JSON) as independent tasks, in-process, in local processes or on Dask"
 RECORDS = False

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from estimation import batch
-from estimation.cli import JobContext
-from estimation.errors import InputError
+from calgraph.estimation import batch
+from calgraph.estimation.cli import JobContext
+from calgraph.estimation.errors import InputError
 
 HELP = "summarise a batch results file: markdown tables (median, p90 per group) and PNG plots"
 RECORDS = False
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
         "markdown": table,
     }
     if args.markdown:
-        from estimation.files import write_atomic
+        from calgraph.estimation.files import write_atomic
 
         write_atomic(args.markdown, table + "\n", field="--markdown")
         out["markdown_file"] = str(args.markdown)

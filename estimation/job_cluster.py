@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-import datasets
-from datasets.cluster_synth import ClusterData, load_points_csv
-from estimation.cli import JobContext
-from estimation.errors import InputError
-from estimation.recording import View
-from estimation.state import Image, SharedState
-from perception.mountain import FuzzyCMeans, MountainClustering, SubtractiveClustering
+from calgraph import datasets
+from calgraph.datasets.cluster_synth import ClusterData, load_points_csv
+from calgraph.estimation.cli import JobContext
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.recording import View
+from calgraph.estimation.state import Image, SharedState
+from calgraph.perception.mountain import FuzzyCMeans, MountainClustering, SubtractiveClustering
 
 HELP = "cluster a point set: the mountain method (Yager & Filev), subtractive clustering, or FCM"
 VIEWS = [

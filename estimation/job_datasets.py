@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-import datasets
-from estimation.cli import JobContext
+from calgraph import datasets
+from calgraph.estimation.cli import JobContext
 
 HELP = "list the registered datasets (real files located at run time, and seeded generators)"
 RECORDS = False

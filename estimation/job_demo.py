@@ -10,12 +10,12 @@ import argparse
 from dataclasses import replace
 from typing import Any
 
-from datasets.demo_world import DemoConfig
-from estimation.cli import JobContext
-from estimation.demo import DemoResult, map_in_world, odometry_poses, optimised_poses, run_demo
-from estimation.errors import InputError
-from estimation.files import write_atomic
-from estimation.recording import View
+from calgraph.datasets.demo_world import DemoConfig
+from calgraph.estimation.cli import JobContext
+from calgraph.estimation.demo import DemoResult, map_in_world, odometry_poses, optimised_poses, run_demo
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import write_atomic
+from calgraph.estimation.recording import View
 
 HELP = "end-to-end demo: hand/eye, range from flow, clustering, map merge, pose graph, planning (seeded, synthetic)"
 GRID = True

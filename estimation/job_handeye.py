@@ -14,14 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from datasets.handeye_types import HandEyeData
-from estimation.cli import JobContext
-from estimation.conversions import pose_error
-from estimation.errors import InputError
-from estimation.handeye import METHODS, RESIDUALS, ROBUST_KERNELS, HandEyeResult, calibrate
-from estimation.handeye_linear import LINEAR_METHODS
-from estimation.recording import View
-from estimation.state import Calibration, Camera, SharedState
+from calgraph.datasets.handeye_types import HandEyeData
+from calgraph.estimation.cli import JobContext
+from calgraph.estimation.conversions import pose_error
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.handeye import METHODS, RESIDUALS, ROBUST_KERNELS, HandEyeResult, calibrate
+from calgraph.estimation.handeye_linear import LINEAR_METHODS
+from calgraph.estimation.recording import View
+from calgraph.estimation.state import Calibration, Camera, SharedState
 
 HELP = "hand/eye calibration: one-stage factor graph with observability check, covariance and residuals"
 
@@ -68,10 +68,10 @@ def _load(args: argparse.Namespace, ctx: JobContext) -> HandEyeData:
     if args.input is not None:
         if not os.path.isfile(args.input):
             raise InputError("no such file", path=args.input, field="--input")
-        from datasets.handeye_json import load_handeye_json
+        from calgraph.datasets.handeye_json import load_handeye_json
 
         return load_handeye_json(args.input)
-    import datasets
+    from calgraph import datasets
 
     name = args.dataset or "handeye_synth"
     info = datasets.info(name)
@@ -172,7 +172,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
     if args.estimate_sigmas:
         from dataclasses import replace
 
-        from estimation.handeye import estimate_sigmas
+        from calgraph.estimation.handeye import estimate_sigmas
 
         est = estimate_sigmas(data, residual)
         data = replace(data, sigmas=est.sigmas)
@@ -226,7 +226,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
     if args.cross_check:
         if result.method != "graph":
             raise InputError("--cross-check compares the graph solution; use --method graph", field="--cross-check")
-        from estimation.handeye_casadi import casadi_handeye
+        from calgraph.estimation.handeye_casadi import casadi_handeye
 
         assert result.X_init is not None and result.Y_init is not None
         ctx.log("handeye: cross-checking with CasADi/IPOPT ...")

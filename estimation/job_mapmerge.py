@@ -9,11 +9,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.localmap import LocalMap, MapPair, read_mapmerge_json
-from estimation.cli import JobContext
-from estimation.conversions import pose_error
-from estimation.errors import InputError
-from estimation.mapmerge import (
+from calgraph.datasets.localmap import LocalMap, MapPair, read_mapmerge_json
+from calgraph.estimation.cli import JobContext
+from calgraph.estimation.conversions import pose_error
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.mapmerge import (
     EVALUATIONS,
     FINALS,
     SEARCHES,
@@ -25,8 +25,8 @@ from estimation.mapmerge import (
     merge_maps,
     threshold_sweep,
 )
-from estimation.recording import View
-from estimation.state import Covariances, SharedState
+from calgraph.estimation.recording import View
+from calgraph.estimation.state import Covariances, SharedState
 
 HELP = "merge two adjacent stereo maps: common points in the overlapping view field, T_a_b as a factor graph"
 
@@ -76,7 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _load(args: argparse.Namespace) -> MapPair:
     if args.input:
         return read_mapmerge_json(args.input)
-    import datasets
+    from calgraph import datasets
 
     info = datasets.info(args.dataset)
     if info.kind != "mapmerge":

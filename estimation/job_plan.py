@@ -12,14 +12,21 @@ from typing import Any
 
 import numpy as np
 
-import datasets
-from estimation.cli import JobContext
-from estimation.errors import InputError
-from estimation.recording import View
-from estimation.state import SharedState
-from planning.estar import plan_moving
-from planning.problem import MovingObstacle, MovingProblem, PlanResult, StaticProblem, load_problem, problem_from_dict
-from planning.vstar import plan_static
+from calgraph import datasets
+from calgraph.estimation.cli import JobContext
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.recording import View
+from calgraph.estimation.state import SharedState
+from calgraph.planning.estar import plan_moving
+from calgraph.planning.problem import (
+    MovingObstacle,
+    MovingProblem,
+    PlanResult,
+    StaticProblem,
+    load_problem,
+    problem_from_dict,
+)
+from calgraph.planning.vstar import plan_static
 
 HELP = "plan a shortest path among polygons (vstar, vgraph, astar) or an earliest arrival among moving ones (estar)"
 VIEWS = [View("2d", "planning")]

@@ -2,9 +2,9 @@
 
 Library use (what the end-to-end demo calls)::
 
-    from datasets.posegraph_io import PoseGraph
-    from estimation.posegraph import solve_posegraph
-    from estimation.job_posegraph import log_posegraph
+    from calgraph.datasets.posegraph_io import PoseGraph
+    from calgraph.estimation.posegraph import solve_posegraph
+    from calgraph.estimation.job_posegraph import log_posegraph
 
     g = PoseGraph(dim=3, poses={0: start0, 1: start1, ...})
     g.add_edge(0, 1, measurement_7, information_6x6)        # odometry and loop closures
@@ -23,13 +23,21 @@ from typing import Any
 
 import numpy as np
 
-import datasets
-from datasets.posegraph_io import PoseGraph, read_g2o, read_posegraph, read_toro, read_tum, write_g2o, write_toro
-from estimation.cli import JobContext
-from estimation.errors import InputError
-from estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, PoseGraphSolution, solve_posegraph
-from estimation.recording import View
-from estimation.state import SharedState
+from calgraph import datasets
+from calgraph.datasets.posegraph_io import (
+    PoseGraph,
+    read_g2o,
+    read_posegraph,
+    read_toro,
+    read_tum,
+    write_g2o,
+    write_toro,
+)
+from calgraph.estimation.cli import JobContext
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, PoseGraphSolution, solve_posegraph
+from calgraph.estimation.recording import View
+from calgraph.estimation.state import SharedState
 
 HELP = "optimise a pose graph (g2o/TORO) with gtsam: LM/GN/Dogleg/iSAM2, robust kernels, GNC, certification"
 DEFAULT_DATASET = "pose3example-grid"
@@ -191,8 +199,8 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
         elif sol.robust is not None:
             result["certificate"] = {"reason": "no certificate for robust objectives"}
         else:
-            from estimation.certify import certify
-            from estimation.posegraph import solve_and_certify
+            from calgraph.estimation.certify import certify
+            from calgraph.estimation.posegraph import solve_and_certify
 
             cert = certify(graph, sol.poses)
             if cert.certified is not True:
@@ -218,7 +226,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
             }
             ctx.log(f"certification: {cert.reason}")
     if args.cross_check:
-        from estimation.posegraph_casadi import solve_posegraph_casadi
+        from calgraph.estimation.posegraph_casadi import solve_posegraph_casadi
 
         if sol.weights != "file" or sol.robust is not None:
             raise InputError("--cross-check re-solves the file-weighted least-squares objective", field="--cross-check")
@@ -231,7 +239,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
             ),
         }
     if args.ground_truth:
-        from estimation.metrics import ate, rpe
+        from calgraph.estimation.metrics import ate, rpe
 
         ids = sorted(sol.poses)
         gt = _ground_truth(args.ground_truth, ids)
@@ -243,7 +251,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
         result["rpe_rmse_m"] = r.rmse
         result["rpe_rot_rmse_deg"] = r.rot_rmse_deg
     if args.marginals:
-        from estimation.metrics import marginal_covariances
+        from calgraph.estimation.metrics import marginal_covariances
 
         try:
             keys = [int(s) for s in args.marginals.split(",") if s.strip()]

@@ -10,8 +10,8 @@ writes the range as ``.npy``.
 
 Library use (the end-to-end demo calls the same code)::
 
-    from datasets.flow_synth import make_sequence
-    from perception.flow_range import camera_model, range_from_flow, range_to_points
+    from calgraph.datasets.flow_synth import make_sequence
+    from calgraph.perception.flow_range import camera_model, range_from_flow, range_to_points
     seq = make_sequence("spheres", seed=0)
     cam = camera_model(K=seq.K)
     result = range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam, ref=0)
@@ -32,13 +32,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-import datasets
-from estimation.cli import JobContext
-from estimation.errors import InputError
-from estimation.files import write_atomic
-from estimation.recording import View
-from estimation.state import Image, RangeImage, SharedState
-from perception.flow_range import (
+from calgraph import datasets
+from calgraph.estimation.cli import JobContext
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import write_atomic
+from calgraph.estimation.recording import View
+from calgraph.estimation.state import Image, RangeImage, SharedState
+from calgraph.perception.flow_range import (
     CameraModel,
     PinholeCamera,
     RangeResult,

@@ -47,11 +47,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from datasets.localmap import LocalMap, in_view_field
-from estimation.alignment import umeyama
-from estimation.conversions import as_transform, pose_error, transform_from_rt
-from estimation.errors import DegenerateError, InputError
-from estimation.solve import SolveResult, optimize
+from calgraph.datasets.localmap import LocalMap, in_view_field
+from calgraph.estimation.alignment import umeyama
+from calgraph.estimation.conversions import as_transform, pose_error, transform_from_rt
+from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.solve import SolveResult, optimize
 
 __all__ = [
     "EVALUATIONS",
@@ -986,7 +986,7 @@ def cross_check_casadi(
     """
     import casadi as ca
 
-    from estimation.casadi_lie import minimize, perturbed_pose, robust_cost
+    from calgraph.estimation.casadi_lie import minimize, perturbed_pose, robust_cost
 
     M = np.asarray(matches, dtype=np.int64).reshape(-1, 2)
     planar = est.planar

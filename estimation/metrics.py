@@ -16,10 +16,10 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from datasets.posegraph_io import pose_matrix
-from estimation.alignment import umeyama
-from estimation.conversions import rotation_angle
-from estimation.errors import InputError
+from calgraph.datasets.posegraph_io import pose_matrix
+from calgraph.estimation.alignment import umeyama
+from calgraph.estimation.conversions import rotation_angle
+from calgraph.estimation.errors import InputError
 
 __all__ = ["TrajectoryError", "as_transforms", "ate", "rpe", "marginal_covariances"]
 

@@ -35,10 +35,10 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.posegraph_io import Edge, PoseGraph, pose_from_matrix, pose_matrix
-from estimation.certify import sesync_weights
-from estimation.errors import InputError, SolverError
-from estimation.solve import OPTIMIZERS, IterationHook, SolveResult, optimize
+from calgraph.datasets.posegraph_io import Edge, PoseGraph, pose_from_matrix, pose_matrix
+from calgraph.estimation.certify import sesync_weights
+from calgraph.estimation.errors import InputError, SolverError
+from calgraph.estimation.solve import OPTIMIZERS, IterationHook, SolveResult, optimize
 
 __all__ = [
     "GtsamProblem",
@@ -306,7 +306,7 @@ def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArr
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from estimation.certify import rotations_translations
+    from calgraph.estimation.certify import rotations_translations
 
     d = graph.dim
     ids = graph.vertex_ids()
@@ -653,7 +653,7 @@ def solve_and_certify(graph: PoseGraph, *, init: str = "chordal", **kwargs: Any)
     Returns ``(solution, certificate)`` (:class:`estimation.certify.Certificate`); the solution's
     ``init_method`` says which start won.
     """
-    from estimation.certify import certify
+    from calgraph.estimation.certify import certify
 
     sol = solve_posegraph(graph, init=init, weights="sesync", **kwargs)
     cert = certify(graph, sol.poses)

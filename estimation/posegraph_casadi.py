@@ -15,10 +15,10 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from datasets.posegraph_io import PoseGraph, pose_from_matrix, pose_matrix
-from estimation.casadi_lie import perturbed_pose, pose3_log, solve_least_squares
-from estimation.errors import InputError
-from estimation.posegraph import between_information_gtsam
+from calgraph.datasets.posegraph_io import PoseGraph, pose_from_matrix, pose_matrix
+from calgraph.estimation.casadi_lie import perturbed_pose, pose3_log, solve_least_squares
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.posegraph import between_information_gtsam
 
 __all__ = ["CasadiSolution", "solve_posegraph_casadi", "pose2_log"]
 

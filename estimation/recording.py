@@ -31,9 +31,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from estimation.conversions import quat_wxyz_from_matrix
-from estimation.errors import InputError
-from estimation.state import (
+from calgraph.estimation.conversions import quat_wxyz_from_matrix
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.state import (
     Calibration,
     Camera,
     Covariances,

@@ -14,7 +14,7 @@ from typing import Any
 
 import gtsam
 
-from estimation.errors import InputError, SolverError
+from calgraph.estimation.errors import InputError, SolverError
 
 __all__ = ["SolveResult", "optimize", "OPTIMIZERS"]
 

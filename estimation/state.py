@@ -21,7 +21,7 @@ from typing import Protocol, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation.errors import InputError
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "ROOTS",

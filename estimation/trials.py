@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimation.errors import DegenerateError
+from calgraph.estimation.errors import DegenerateError
 
 __all__ = ["linear_fit_trial", "handeye_trial"]
 
@@ -79,10 +79,10 @@ def handeye_trial(
         ``X_rot_err_deg``, ``X_trans_err_mm``, ``Y_rot_err_deg``, ``Y_trans_err_mm`` (errors
         against the simulated truth), ``iterations``, ``final_cost`` and ``solve_time_s``.
     """
-    from datasets.handeye_synth import make_random_session
-    from datasets.handeye_types import HandEyeSigmas
-    from estimation.conversions import pose_error
-    from estimation.handeye import calibrate
+    from calgraph.datasets.handeye_synth import make_random_session
+    from calgraph.datasets.handeye_types import HandEyeSigmas
+    from calgraph.estimation.conversions import pose_error
+    from calgraph.estimation.handeye import calibrate
 
     r = float(np.deg2rad(rot_deg))
     mm = trans_mm * 1e-3

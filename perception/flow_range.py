@@ -89,8 +89,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from estimation.conversions import as_transform, invert_transform, transform_from_twist, twist_from_transform
-from estimation.errors import DegenerateError, InputError
+from calgraph.estimation.conversions import as_transform, invert_transform, transform_from_twist, twist_from_transform
+from calgraph.estimation.errors import DegenerateError, InputError
 
 __all__ = [
     "PinholeCamera",

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimation.errors import DegenerateError, InputError
+from calgraph.estimation.errors import DegenerateError, InputError
 
 __all__ = [
     "object_centers",

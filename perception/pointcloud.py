@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
-from estimation.errors import DegenerateError, InputError
+from calgraph.estimation.errors import DegenerateError, InputError
 
 __all__ = ["voxel_downsample", "fit_sphere"]
 

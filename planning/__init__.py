@@ -2,25 +2,25 @@
 
 Pure maths (no state, no Rerun). The one-call API::
 
-    from planning import StaticProblem, plan_static
+    from calgraph.planning import StaticProblem, plan_static
     prob = StaticProblem.make(obstacles, start, goal, robot_radius_m=0.2)  # shapely or vertex lists
     result = plan_static(prob, algorithm="vstar")      # or "vgraph" (Dijkstra), "astar"
     result.path, result.length, result.expanded, result.visibility_tests
 
-    from planning import MovingObstacle, MovingProblem, plan_moving
+    from calgraph.planning import MovingObstacle, MovingProblem, plan_moving
     obs = [MovingObstacle.constant(vertices, velocity=(0.3, 0.0)),
            MovingObstacle.from_waypoints(vertices, [[0, 0, 0], [10, 2, -1]])]
     result = plan_moving(MovingProblem(obs, start, goal, speeds=(1.0,), allow_wait=True))
     result.path  # (K, 3) rows [x, y, t]; result.arrival_time, result.reason when not found
 
-    from planning import load_problem, problem_from_dict  # the JSON format (planning/problem.py)
+    from calgraph.planning import load_problem, problem_from_dict  # the JSON format (planning/problem.py)
 
 For many queries on one map build the index once: ``omap = obstacle_map(prob)``,
 then ``VStarPlanner(omap).plan(start, goal)``. Recording: ``estimation.job_plan.log_plan``.
 """
 
-from planning.estar import plan_moving
-from planning.problem import (
+from calgraph.planning.estar import plan_moving
+from calgraph.planning.problem import (
     MovingObstacle,
     MovingProblem,
     PlanResult,
@@ -29,7 +29,7 @@ from planning.problem import (
     obstacle_map,
     problem_from_dict,
 )
-from planning.vstar import VStarPlanner, plan_static
+from calgraph.planning.vstar import VStarPlanner, plan_static
 
 __all__ = [
     "MovingObstacle",

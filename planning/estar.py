@@ -69,9 +69,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 
-from estimation.errors import InputError
-from planning.geometry import ANGLE_TOL, inflate, rings_of, segments_blocked
-from planning.problem import MovingObstacle, MovingProblem, PlanResult
+from calgraph.estimation.errors import InputError
+from calgraph.planning.geometry import ANGLE_TOL, inflate, rings_of, segments_blocked
+from calgraph.planning.problem import MovingObstacle, MovingProblem, PlanResult
 
 __all__ = ["first_meeting", "MovingScene", "plan_moving"]
 

@@ -64,7 +64,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
-from estimation.errors import InputError
+from calgraph.estimation.errors import InputError
 
 __all__ = [
     "ANGLE_TOL",

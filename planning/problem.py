@@ -27,8 +27,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 
-from estimation.errors import InputError
-from planning.geometry import ObstacleMap, as_polygon, as_polygons, inflate
+from calgraph.estimation.errors import InputError
+from calgraph.planning.geometry import ObstacleMap, as_polygon, as_polygons, inflate
 
 __all__ = [
     "StaticProblem",

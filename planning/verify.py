@@ -12,7 +12,7 @@ import shapely
 from numpy.typing import ArrayLike
 from shapely.geometry import LineString, Polygon
 
-from planning.problem import MovingObstacle
+from calgraph.planning.problem import MovingObstacle
 
 __all__ = ["static_path_collisions", "moving_path_collisions"]
 

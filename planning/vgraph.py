@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planning.geometry import ObstacleMap
-from planning.problem import PlanResult
+from calgraph.planning.geometry import ObstacleMap
+from calgraph.planning.problem import PlanResult
 
 __all__ = ["VisibilityGraph", "graph_search"]
 

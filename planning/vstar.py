@@ -67,8 +67,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planning.geometry import ObstacleMap
-from planning.problem import PlanResult, StaticProblem
+from calgraph.planning.geometry import ObstacleMap
+from calgraph.planning.problem import PlanResult, StaticProblem
 
 __all__ = ["VStarPlanner", "plan_static"]
 
@@ -367,8 +367,8 @@ def plan_static(problem: StaticProblem, *, algorithm: str = "vstar", join: str =
     This is the one-call API: it inflates and merges the obstacles, checks
     start and goal, and runs the chosen planner.
     """
-    from planning.problem import obstacle_map
-    from planning.vgraph import VisibilityGraph
+    from calgraph.planning.problem import obstacle_map
+    from calgraph.planning.vgraph import VisibilityGraph
 
     omap = obstacle_map(problem, join=join)
     if algorithm == "vstar":
@@ -378,7 +378,7 @@ def plan_static(problem: StaticProblem, *, algorithm: str = "vstar", join: str =
         res = vg.plan(problem.start, problem.goal, astar=algorithm == "astar")
         res.visibility_tests += vg.build_tests
     else:
-        from estimation.errors import InputError
+        from calgraph.estimation.errors import InputError
 
         raise InputError(f"unknown static algorithm {algorithm!r}; expected vstar, vgraph or astar", field="algorithm")
     res.extra["obstacles_inflated"] = [np.asarray(p.exterior.coords)[:-1].tolist() for p in omap.polygons]

@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
-from datasets.registry import shared_dir
-from estimation.cli import main
+from calgraph.datasets.registry import shared_dir
+from calgraph.estimation.cli import main
 
 
 @dataclass

@@ -7,8 +7,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-import datasets
-from datasets.handeye_arm import (
+from calgraph import datasets
+from calgraph.datasets.handeye_arm import (
     UR5_DH,
     forward_kinematics,
     hand_jacobian,
@@ -17,9 +17,9 @@ from datasets.handeye_arm import (
     solve_ik,
     ur5_model,
 )
-from datasets.handeye_synth import Chessboard, PinholeCamera, project_points
-from datasets.handeye_types import HandEyeSigmas
-from estimation.conversions import invert_transform
+from calgraph.datasets.handeye_synth import Chessboard, PinholeCamera, project_points
+from calgraph.datasets.handeye_types import HandEyeSigmas
+from calgraph.estimation.conversions import invert_transform
 
 EXACT = HandEyeSigmas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from datasets.handeye_arm import make_arm_session
-from datasets.handeye_json import handeye_to_dict, load_handeye_json, save_handeye_json
-from datasets.handeye_synth import Chessboard, make_random_session
-from datasets.handeye_types import HandEyeData
-from estimation.conversions import invert_transform
-from estimation.errors import InputError
+from calgraph.datasets.handeye_arm import make_arm_session
+from calgraph.datasets.handeye_json import handeye_to_dict, load_handeye_json, save_handeye_json
+from calgraph.datasets.handeye_synth import Chessboard, make_random_session
+from calgraph.datasets.handeye_types import HandEyeData
+from calgraph.estimation.conversions import invert_transform
+from calgraph.estimation.errors import InputError
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "datasets" / "examples" / "handeye_example.json"
 

@@ -5,19 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from datasets.handeye_arm import make_arm_session
-from datasets.handeye_check import pose_spread, predicted_Y, target_spread
-from datasets.handeye_opencv import (
+from calgraph.datasets.handeye_arm import make_arm_session
+from calgraph.datasets.handeye_check import pose_spread, predicted_Y, target_spread
+from calgraph.datasets.handeye_opencv import (
     HAND_EYE_METHODS,
     ROBOT_WORLD_METHODS,
     opencv_hand_eye,
     opencv_robot_world,
     to_opencv_hand_eye,
 )
-from datasets.handeye_synth import make_random_session, rotation_about
-from datasets.handeye_types import HandEyeSigmas
-from estimation.conversions import transform_from_rt
-from estimation.errors import InputError
+from calgraph.datasets.handeye_synth import make_random_session, rotation_about
+from calgraph.datasets.handeye_types import HandEyeSigmas
+from calgraph.estimation.conversions import transform_from_rt
+from calgraph.estimation.errors import InputError
 
 EXACT = HandEyeSigmas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

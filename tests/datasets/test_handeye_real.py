@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import datasets
-from datasets.handeye_check import target_spread
-from datasets.handeye_opencv import HAND_EYE_METHODS, opencv_hand_eye
-from datasets.handeye_real import (
+from calgraph import datasets
+from calgraph.datasets.handeye_check import target_spread
+from calgraph.datasets.handeye_opencv import HAND_EYE_METHODS, opencv_hand_eye
+from calgraph.datasets.handeye_real import (
     CharucoBoard,
     _mirror,
     associate_streams,
@@ -24,7 +24,7 @@ from datasets.handeye_real import (
     read_pose_file,
     read_pose_stream,
 )
-from datasets.handeye_synth import (
+from calgraph.datasets.handeye_synth import (
     Chessboard,
     PinholeCamera,
     make_random_session,
@@ -32,9 +32,9 @@ from datasets.handeye_synth import (
     sample_views,
     session_from_views,
 )
-from datasets.handeye_types import HandEyeData, HandEyeSigmas
-from estimation.conversions import invert_transform, quat_wxyz_from_matrix, rotation_angle, transform_from_rt
-from estimation.errors import InputError
+from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
+from calgraph.estimation.conversions import invert_transform, quat_wxyz_from_matrix, rotation_angle, transform_from_rt
+from calgraph.estimation.errors import InputError
 
 
 def test_canonicalise_restores_flipped_and_mirrored_orderings() -> None:
@@ -160,7 +160,7 @@ def test_read_pose_stream_sorts_dedups_and_names_bad_lines(tmp_path: Path) -> No
 
 
 def test_st_handeye_calib_a(shared_datasets: Path) -> None:
-    from datasets.handeye_real import _calib_a_session
+    from calgraph.datasets.handeye_real import _calib_a_session
 
     s = _calib_a_session()
     d = datasets.load("st_handeye_calib_a")
@@ -196,7 +196,7 @@ def test_ethz_streams(shared_datasets: Path, name: str, max_deg: float, max_mm: 
 
 
 def test_ethz_real_time_offset(shared_datasets: Path) -> None:
-    from datasets.handeye_real import _ETHZ, handeye_shared_dir, load_ethz
+    from calgraph.datasets.handeye_real import _ETHZ, handeye_shared_dir, load_ethz
 
     zp = handeye_shared_dir() / "ethz" / _ETHZ["real"][0]
     th, H = read_pose_stream(zp, _ETHZ["real"][1])

@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import datasets
-from datasets.handeye_synth import (
+from calgraph import datasets
+from calgraph.datasets.handeye_synth import (
     Chessboard,
     PinholeCamera,
     make_degenerate_session,
     make_random_session,
     project_points,
 )
-from datasets.handeye_types import HandEyeSigmas
-from estimation.conversions import invert_transform
-from estimation.errors import InputError
+from calgraph.datasets.handeye_types import HandEyeSigmas
+from calgraph.estimation.conversions import invert_transform
+from calgraph.estimation.errors import InputError
 
 EXACT = HandEyeSigmas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from datasets.localmap import (
+from calgraph.datasets.localmap import (
     StereoParams,
     in_view_field,
     observe_points,
@@ -13,8 +13,8 @@ from datasets.localmap import (
     triangulate_stereo,
     write_mapmerge_json,
 )
-from datasets.mapmerge_synth import camera_pose, make_scene
-from estimation.errors import InputError
+from calgraph.datasets.mapmerge_synth import camera_pose, make_scene
+from calgraph.estimation.errors import InputError
 
 STEREO = StereoParams(baseline_m=0.12, focal_px=700.0, disparity_sigma_px=0.2)
 

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import datasets
-from datasets.gtsam_data import count_tags, gtsam_data_dir, posegraph_file
-from datasets.posegraph_io import (
+from calgraph import datasets
+from calgraph.datasets.gtsam_data import count_tags, gtsam_data_dir, posegraph_file
+from calgraph.datasets.posegraph_io import (
     PoseGraph,
     pose_from_matrix,
     pose_matrix,
@@ -24,8 +24,8 @@ from datasets.posegraph_io import (
     write_toro,
     write_tum,
 )
-from estimation.errors import InputError
-from estimation.posegraph import build_graph, poses_to_values
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.posegraph import build_graph, poses_to_values
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 

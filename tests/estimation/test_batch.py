@@ -15,9 +15,9 @@ from typing import Any
 import pytest
 from test_trials import closed_form_line
 
-from estimation import batch
-from estimation.errors import InputError
-from estimation.trials import linear_fit_trial
+from calgraph.estimation import batch
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.trials import linear_fit_trial
 
 ROOT = Path(__file__).resolve().parents[2]
 

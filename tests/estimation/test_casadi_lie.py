@@ -5,7 +5,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from estimation.casadi_lie import perturbed_pose, pose3_log, so3_exp, so3_log, solve_least_squares
+from calgraph.estimation.casadi_lie import perturbed_pose, pose3_log, so3_exp, so3_log, solve_least_squares
 
 
 def dm(x):
@@ -51,7 +51,7 @@ def test_least_squares_finds_rosenbrock_minimum():
 
 @pytest.mark.parametrize(("kernel", "k"), [("huber", 1.345), ("cauchy", 2.3849)])
 def test_robust_cost_equals_gtsams_m_estimator_loss(kernel, k):
-    from estimation.casadi_lie import robust_cost
+    from calgraph.estimation.casadi_lie import robust_cost
 
     make = gtsam.noiseModel.mEstimator.Huber if kernel == "huber" else gtsam.noiseModel.mEstimator.Cauchy
     m = make.Create(k)
@@ -61,8 +61,8 @@ def test_robust_cost_equals_gtsams_m_estimator_loss(kernel, k):
 
 
 def test_minimize_reports_a_failed_solve():
-    from estimation.casadi_lie import minimize
-    from estimation.errors import SolverError
+    from calgraph.estimation.casadi_lie import minimize
+    from calgraph.estimation.errors import SolverError
 
     x = ca.SX.sym("x", 1)
     with pytest.raises(SolverError, match="unbounded test"):

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from estimation.cli import COMMANDS
+from calgraph.estimation.cli import COMMANDS
 
 
 def test_top_level_help_lists_every_command(cli):

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from estimation.conversions import (
+from calgraph.estimation.conversions import (
     as_transform,
     invert_transform,
     matrix_from_pose3,
@@ -13,7 +13,7 @@ from estimation.conversions import (
     quat_wxyz_from_matrix,
     rotation_angle,
 )
-from estimation.errors import InputError
+from calgraph.estimation.errors import InputError
 
 vec6 = st.lists(st.floats(-3, 3, allow_nan=False), min_size=6, max_size=6)
 
@@ -58,7 +58,12 @@ def test_as_transform_refuses_bad_blocks():
 @settings(max_examples=50, deadline=None)
 @given(vec6, vec6)
 def test_planar_pose_helpers_match_gtsam_pose2(a, b):
-    from estimation.conversions import compose_planar, planar_pose_from_matrix, planar_pose_matrix, relative_planar
+    from calgraph.estimation.conversions import (
+        compose_planar,
+        planar_pose_from_matrix,
+        planar_pose_matrix,
+        relative_planar,
+    )
 
     pa, pb = np.array(a[:3]), np.array(b[:3])
     Ga, Gb = gtsam.Pose2(*pa), gtsam.Pose2(*pb)

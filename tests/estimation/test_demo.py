@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from datasets.demo_world import DemoConfig
-from estimation.demo import run_demo
-from estimation.recording import open_recording, read_entity_rows
-from estimation.state import SharedState
+from calgraph.datasets.demo_world import DemoConfig
+from calgraph.estimation.demo import run_demo
+from calgraph.estimation.recording import open_recording, read_entity_rows
+from calgraph.estimation.state import SharedState
 
 
 @pytest.fixture(scope="module")

@@ -2,8 +2,8 @@ import os
 
 import pytest
 
-from estimation.errors import InputError
-from estimation.files import write_atomic
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import write_atomic
 
 
 def test_write_replaces_the_target_in_one_step_and_leaves_no_temporary(tmp_path):

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from handeye_sim import exp_se3, make_session, random_pose
 
-from datasets.handeye_types import HandEyeData, HandEyeSigmas
-from estimation.conversions import invert_transform, pose_error, transform_from_rt
-from estimation.errors import DegenerateError, InputError
-from estimation.handeye import (
+from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
+from calgraph.estimation.conversions import invert_transform, pose_error, transform_from_rt
+from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.handeye import (
     analyse_observability,
     calibrate,
     pose_residual,
@@ -20,7 +20,7 @@ from estimation.handeye import (
     reprojection_residual,
     stacked_jacobian,
 )
-from estimation.handeye_linear import so3_exp
+from calgraph.estimation.handeye_linear import so3_exp
 
 
 def _numeric_jacobians(f, X, Y, H, h=1e-6):  # type: ignore[no-untyped-def]
@@ -91,8 +91,8 @@ def test_graph_recovers_truth_noise_free(setup: str, residual: str) -> None:
 
 def test_graph_recovers_from_a_poor_start() -> None:
     data = make_session(12, 10, noise=False)
-    from estimation.handeye import build_graph
-    from estimation.solve import optimize
+    from calgraph.estimation.handeye import build_graph
+    from calgraph.estimation.solve import optimize
 
     assert data.truth is not None
     X0 = data.truth.X @ exp_se3(np.array([0.2, -0.1, 0.15, 0.05, -0.03, 0.04]))
@@ -291,7 +291,7 @@ def test_one_stage_beats_closed_form_on_average() -> None:
 def test_full_hand_covariances_from_joint_noise() -> None:
     # joint noise through the arm's Jacobian gives correlated hand pose errors; the graph's
     # marginal covariance of X then matches the inverse Fisher information with those priors
-    from datasets.handeye_arm import hand_pose_covariance, make_arm_session, ur5_model
+    from calgraph.datasets.handeye_arm import hand_pose_covariance, make_arm_session, ur5_model
 
     sigma_q = np.deg2rad(0.05)
     data = make_arm_session(8, seed=3, joint_sigma_rad=sigma_q)
@@ -318,7 +318,7 @@ def test_full_hand_covariances_from_joint_noise() -> None:
 def test_variance_components_recover_the_noise_level() -> None:
     # data with 0.3 deg / 3 mm on hand and camera, told the default 0.1 deg / 1 mm: the
     # rotation and translation factors bring the sigmas back to the truth
-    from estimation.handeye import estimate_sigmas
+    from calgraph.estimation.handeye import estimate_sigmas
 
     r, t = np.deg2rad(0.3), 3e-3
     rot, trans = [], []
@@ -335,9 +335,9 @@ def test_real_eth_session_is_consistent(shared_datasets) -> None:  # type: ignor
     # real pose streams (ETH ASL simulation bag): the one-stage X predicts the target in the base
     # as consistently as OpenCV's best closed form does (spread within 10 %), and its 1-sigma
     # is far below the spread
-    import datasets
-    from datasets.handeye_check import target_spread
-    from datasets.handeye_opencv import opencv_hand_eye
+    from calgraph import datasets
+    from calgraph.datasets.handeye_check import target_spread
+    from calgraph.datasets.handeye_opencv import opencv_hand_eye
 
     data = datasets.load("ethz_sim")
     res = calibrate(data)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from handeye_sim import make_session
 
-from estimation.conversions import pose_error
-from estimation.handeye import calibrate
-from estimation.handeye_casadi import casadi_handeye
+from calgraph.estimation.conversions import pose_error
+from calgraph.estimation.handeye import calibrate
+from calgraph.estimation.handeye_casadi import casadi_handeye
 
 
 @pytest.mark.parametrize(

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from handeye_sim import make_session
 
-from datasets.handeye_types import HandEyeSigmas
-from estimation.conversions import pose_error
-from estimation.errors import InputError
-from estimation.handeye_linear import (
+from calgraph.datasets.handeye_types import HandEyeSigmas
+from calgraph.estimation.conversions import pose_error
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.handeye_linear import (
     LINEAR_METHODS,
     equation_terms,
     so3_exp,

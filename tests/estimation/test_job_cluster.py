@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from datasets.cluster_synth import EXAMPLES_DIR, load_points_csv, make_blobs
-from estimation.errors import InputError
-from estimation.job_cluster import log_clusters
-from estimation.recording import read_entity_rows
-from estimation.state import Image, SharedState
-from perception.mountain import MountainClustering
+from calgraph.datasets.cluster_synth import EXAMPLES_DIR, load_points_csv, make_blobs
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.job_cluster import log_clusters
+from calgraph.estimation.recording import read_entity_rows
+from calgraph.estimation.state import Image, SharedState
+from calgraph.perception.mountain import MountainClustering
 
 
 def write_csv(path, rows, header="x,y"):

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 from handeye_sim import make_session
 
-from datasets.handeye_json import save_handeye_json
-from datasets.handeye_types import HandEyeData
-from estimation.conversions import invert_transform, transform_from_rt
-from estimation.handeye_linear import so3_exp
-from estimation.recording import read_entity_rows
+from calgraph.datasets.handeye_json import save_handeye_json
+from calgraph.datasets.handeye_types import HandEyeData
+from calgraph.estimation.conversions import invert_transform, transform_from_rt
+from calgraph.estimation.handeye_linear import so3_exp
+from calgraph.estimation.recording import read_entity_rows
 
 
 def test_default_synthetic_run_json(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

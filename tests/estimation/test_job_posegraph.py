@@ -5,9 +5,9 @@ from __future__ import annotations
 import gtsam
 import pytest
 
-from datasets.gtsam_data import posegraph_file
-from datasets.posegraph_io import read_g2o
-from estimation.recording import read_entity_rows
+from calgraph.datasets.gtsam_data import posegraph_file
+from calgraph.datasets.posegraph_io import read_g2o
+from calgraph.estimation.recording import read_entity_rows
 
 
 def test_default_run_json_has_the_documented_keys_and_gtsam_cost(cli):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from datasets.flow_synth import make_sequence
-from estimation.recording import read_entity_rows
+from calgraph.datasets.flow_synth import make_sequence
+from calgraph.estimation.recording import read_entity_rows
 
 
 @pytest.fixture(scope="module")

@@ -4,14 +4,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from datasets.gtsam_data import gtsam_data_dir
-from datasets.localmap import LocalMap, MapPair, write_mapmerge_json
-from datasets.mapmerge_synth import camera_pose, make_scene
-from estimation import mapmerge as mm
-from estimation.alignment import umeyama
-from estimation.conversions import pose_error
-from estimation.errors import DegenerateError, InputError
-from estimation.recording import read_entity_rows
+from calgraph.datasets.gtsam_data import gtsam_data_dir
+from calgraph.datasets.localmap import LocalMap, MapPair, write_mapmerge_json
+from calgraph.datasets.mapmerge_synth import camera_pose, make_scene
+from calgraph.estimation import mapmerge as mm
+from calgraph.estimation.alignment import umeyama
+from calgraph.estimation.conversions import pose_error
+from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.recording import read_entity_rows
 
 
 @pytest.fixture(scope="module")
@@ -244,7 +244,7 @@ def test_cli_sweep_reports_freedom(cli):
     reason="gtsam Data/ not shipped",
 )
 def test_victoria_park_split_planar_merge():
-    import datasets
+    from calgraph import datasets
 
     p: MapPair = datasets.load("victoria_split")
     assert p.map_a.planar and p.map_b.planar and len(p.true_matches) >= 10

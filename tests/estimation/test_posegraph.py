@@ -6,12 +6,18 @@ import gtsam
 import numpy as np
 import pytest
 
-import datasets
-from datasets.posegraph_io import PoseGraph, pose_from_matrix, pose_matrix, read_g2o
-from estimation.certify import certify, sesync_cost, sesync_weights
-from estimation.metrics import ate, marginal_covariances, rpe
-from estimation.posegraph import build_graph, initial_estimate, poses_to_values, solve_and_certify, solve_posegraph
-from estimation.posegraph_casadi import solve_posegraph_casadi
+from calgraph import datasets
+from calgraph.datasets.posegraph_io import PoseGraph, pose_from_matrix, pose_matrix, read_g2o
+from calgraph.estimation.certify import certify, sesync_cost, sesync_weights
+from calgraph.estimation.metrics import ate, marginal_covariances, rpe
+from calgraph.estimation.posegraph import (
+    build_graph,
+    initial_estimate,
+    poses_to_values,
+    solve_and_certify,
+    solve_posegraph,
+)
+from calgraph.estimation.posegraph_casadi import solve_posegraph_casadi
 
 
 def _se2(x: float, y: float, th: float) -> np.ndarray:

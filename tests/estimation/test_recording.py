@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from estimation.errors import InputError
-from estimation.recording import View, make_blueprint, open_recording, read_entity_rows
-from estimation.state import SharedState
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.recording import View, make_blueprint, open_recording, read_entity_rows
+from calgraph.estimation.state import SharedState
 
 
 def test_recording_round_trips_through_rerun_reader(tmp_path):

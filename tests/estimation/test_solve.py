@@ -2,8 +2,8 @@ import gtsam
 import numpy as np
 import pytest
 
-from estimation.errors import InputError
-from estimation.solve import optimize
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.solve import optimize
 
 
 def _chain():

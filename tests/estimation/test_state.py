@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from estimation.errors import InputError
-from estimation.state import Scalar, SharedState, Write
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.state import Scalar, SharedState, Write
 
 
 class ListSink:

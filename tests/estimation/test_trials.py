@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimation.errors import DegenerateError, InputError
-from estimation.trials import linear_fit_trial
+from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.trials import linear_fit_trial
 
 
 def closed_form_line(seed: int, n: int, sigma: float, slope: float, intercept: float) -> tuple[float, float]:
@@ -30,7 +30,7 @@ def test_linear_fit_task_matches_closed_form() -> None:
 
 
 def test_handeye_trial_recovers_exact_data_and_errors_scale_with_noise() -> None:
-    from estimation.trials import handeye_trial
+    from calgraph.estimation.trials import handeye_trial
 
     tiny = handeye_trial(seed=3, n_stations=10, rot_deg=1e-9, trans_mm=1e-9, pixel_px=1e-9)
     assert tiny["X_rot_err_deg"] < 1e-6 and tiny["X_trans_err_mm"] < 1e-6

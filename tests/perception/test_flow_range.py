@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from datasets.flow_synth import make_sequence
-from estimation.conversions import transform_from_twist
-from estimation.errors import DegenerateError, InputError
-from perception.flow_range import (
+from calgraph.datasets.flow_synth import make_sequence
+from calgraph.estimation.conversions import transform_from_twist
+from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.perception.flow_range import (
     CameraVelocity,
     Invalid,
     camera_model,
@@ -151,7 +151,7 @@ def test_motion_beyond_a_pixel_needs_the_pyramid():
 
 
 def test_pinhole_fast_path_matches_the_general_jacobian():
-    from perception.flow_range import _pinhole_flow_components
+    from calgraph.perception.flow_range import _pinhole_flow_components
 
     K = np.array([[150.0, 0.3, 80.0], [0.0, 148.0, 60.0], [0.0, 0.0, 1.0]])
     cam = camera_model(K=K)

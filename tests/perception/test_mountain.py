@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from estimation.errors import InputError
-from perception.mountain import (
+from calgraph.estimation.errors import InputError
+from calgraph.perception.mountain import (
     FuzzyCMeans,
     MountainClustering,
     SubtractiveClustering,
@@ -22,7 +22,7 @@ from perception.mountain import (
     kernel_sums,
     suggest_parameters,
 )
-from perception.mountain import _kernel_integral as kernel_integral
+from calgraph.perception.mountain import _kernel_integral as kernel_integral
 
 # ----------------------------------------------------------------------------- brute-force references
 
@@ -308,8 +308,8 @@ def test_approximate_mode_refuses_non_uniform_grids():
 
 
 def test_object_centres_of_a_3d_point_cloud():
-    from datasets.cluster_synth import make_blobs
-    from perception.mountain import object_centers
+    from calgraph.datasets.cluster_synth import make_blobs
+    from calgraph.perception.mountain import object_centers
 
     d = make_blobs(n_clusters=5, dim=3, n_per_cluster=150, seed=4)
     res = object_centers(2.0 * d.points + [1.0, -3.0, 0.5])  # metres, offset world frame

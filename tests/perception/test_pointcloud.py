@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from estimation.errors import DegenerateError, InputError
-from perception.pointcloud import fit_sphere, voxel_downsample
+from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.perception.pointcloud import fit_sphere, voxel_downsample
 
 
 def test_voxel_means_match_a_brute_force_grouping():

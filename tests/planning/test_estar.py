@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from datasets.planning_synth import random_map, random_moving_scene
-from estimation.errors import InputError
-from planning.estar import MovingScene, first_meeting, plan_moving
-from planning.problem import MovingObstacle, MovingProblem, StaticProblem, obstacle_map, problem_from_dict
-from planning.verify import moving_path_collisions
-from planning.vstar import VStarPlanner
+from calgraph.datasets.planning_synth import random_map, random_moving_scene
+from calgraph.estimation.errors import InputError
+from calgraph.planning.estar import MovingScene, first_meeting, plan_moving
+from calgraph.planning.problem import MovingObstacle, MovingProblem, StaticProblem, obstacle_map, problem_from_dict
+from calgraph.planning.verify import moving_path_collisions
+from calgraph.planning.vstar import VStarPlanner
 
 
 def _numeric_first_meeting(d, u, v, horizon=2000.0):

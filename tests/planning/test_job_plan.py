@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimation.recording import read_entity_rows
-from estimation.state import SharedState
-from planning.estar import plan_moving
-from planning.problem import load_problem, problem_from_dict
-from planning.verify import moving_path_collisions
+from calgraph.estimation.recording import read_entity_rows
+from calgraph.estimation.state import SharedState
+from calgraph.planning.estar import plan_moving
+from calgraph.planning.problem import load_problem, problem_from_dict
+from calgraph.planning.verify import moving_path_collisions
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "datasets" / "examples"
 
@@ -39,8 +39,8 @@ def test_moving_example_json_and_recording(cli, tmp_path):
     path = np.asarray(out["path"])
     assert path.shape[1] == 3 and out["arrival_time"] == pytest.approx(path[-1, 2])
     prob = load_problem(EXAMPLES / "plan_moving.json")
-    from planning.geometry import inflate
-    from planning.problem import MovingObstacle
+    from calgraph.planning.geometry import inflate
+    from calgraph.planning.problem import MovingObstacle
 
     grown = [
         MovingObstacle(inflate([o.polygon], prob.robot_radius_m)[0], o.times, o.offsets, o.final_velocity)
@@ -97,7 +97,7 @@ def test_unreachable_goal_is_reported_not_raised(cli, tmp_path):
 
 
 def test_log_plan_writes_into_a_shared_state():
-    from estimation.job_plan import log_plan
+    from calgraph.estimation.job_plan import log_plan
 
     prob = problem_from_dict(json.loads((EXAMPLES / "plan_moving.json").read_text()))
     res = plan_moving(prob)

@@ -9,9 +9,9 @@ import pytest
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
-from datasets.planning_synth import random_map
-from estimation.errors import InputError
-from planning.geometry import ObstacleMap, as_polygon, inflate
+from calgraph.datasets.planning_synth import random_map
+from calgraph.estimation.errors import InputError
+from calgraph.planning.geometry import ObstacleMap, as_polygon, inflate
 
 
 def test_orientation_is_normalised_to_counter_clockwise():

@@ -9,13 +9,13 @@ import pytest
 import shapely
 from shapely.geometry import LineString
 
-from datasets.planning_synth import random_map, random_queries
-from estimation.errors import InputError
-from planning.geometry import ObstacleMap, as_polygon, inflate
-from planning.problem import StaticProblem, obstacle_map, problem_from_dict
-from planning.verify import static_path_collisions
-from planning.vgraph import VisibilityGraph
-from planning.vstar import VStarPlanner, plan_static
+from calgraph.datasets.planning_synth import random_map, random_queries
+from calgraph.estimation.errors import InputError
+from calgraph.planning.geometry import ObstacleMap, as_polygon, inflate
+from calgraph.planning.problem import StaticProblem, obstacle_map, problem_from_dict
+from calgraph.planning.verify import static_path_collisions
+from calgraph.planning.vgraph import VisibilityGraph
+from calgraph.planning.vstar import VStarPlanner, plan_static
 
 
 @pytest.mark.parametrize("nonconvex", [0.0, 1.0])
