@@ -46,9 +46,9 @@ from calgraph.datasets.handeye_opencv import opencv_hand_eye, opencv_robot_world
 from calgraph.datasets.handeye_synth import make_random_session  # noqa: E402
 from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas  # noqa: E402
 from calgraph.estimation import batch  # noqa: E402
-from calgraph.estimation.conversions import invert_transform, pose_error  # noqa: E402
 from calgraph.estimation.errors import CalgraphError  # noqa: E402
 from calgraph.estimation.files import write_atomic  # noqa: E402
+from calgraph.estimation.geometry import invert_transform, pose_error  # noqa: E402
 from calgraph.estimation.handeye import calibrate, camera_poses_from_points, stacked_jacobian  # noqa: E402
 from calgraph.estimation.handeye_linear import LINEAR_METHODS, equation_terms, solve_linear  # noqa: E402
 

@@ -23,14 +23,8 @@ import cv2
 import numpy as np
 
 from calgraph.datasets.flow_synth import make_sequence  # noqa: E402
-from calgraph.estimation.conversions import invert_transform  # noqa: E402
-from calgraph.perception.flow_range import (  # noqa: E402
-    CameraVelocity,
-    camera_model,
-    fuse_inverse_range,
-    motion_field,
-    range_from_flow,
-)
+from calgraph.estimation.geometry import camera_model, invert_transform
+from calgraph.perception.flow_range import CameraVelocity, fuse_inverse_range, motion_field, range_from_flow
 
 FRACTIONS = (0.25, 0.5, 0.75, 0.9)
 

@@ -30,13 +30,8 @@ from calgraph.datasets.flow_synth import FlowScene, Plane, Sphere, render, textu
 from calgraph.datasets.handeye_arm import make_arm_session
 from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
 from calgraph.datasets.registry import DatasetInfo, register
-from calgraph.estimation.conversions import (
-    invert_transform,
-    planar_pose_matrix,
-    relative_planar,
-    transform_from_rt,
-)
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import invert_transform, planar_pose_matrix, relative_planar, transform_from_rt
 
 __all__ = [
     "DemoConfig",

@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calgraph.datasets.registry import DatasetInfo, register
-from calgraph.estimation.conversions import as_transform, transform_from_twist
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import as_transform, transform_from_twist
 
 __all__ = [
     "Plane",

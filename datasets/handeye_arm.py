@@ -36,16 +36,14 @@ from calgraph.datasets.handeye_synth import (
     DEFAULT_BOARD,
     DEFAULT_CAMERA,
     Chessboard,
-    PinholeCamera,
     _check_setup,
-    rotation_about,
     sample_views,
     session_from_views,
 )
 from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
 from calgraph.datasets.registry import DatasetInfo, register
-from calgraph.estimation.conversions import invert_transform, transform_from_rt
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import PinholeCamera, invert_transform, rotation_about, transform_from_rt
 
 __all__ = [
     "DHParameters",

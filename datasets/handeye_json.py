@@ -50,9 +50,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.handeye_types import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
-from calgraph.estimation.conversions import as_transform
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import write_atomic
+from calgraph.estimation.geometry import as_transform
 
 __all__ = ["MIN_STATIONS", "load_handeye_json", "save_handeye_json", "handeye_from_dict", "handeye_to_dict"]
 

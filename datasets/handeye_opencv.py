@@ -37,8 +37,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calgraph.datasets.handeye_types import HandEyeData
-from calgraph.estimation.conversions import invert_transform, transform_from_rt
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import invert_transform, transform_from_rt
 
 __all__ = [
     "HAND_EYE_METHODS",

@@ -50,11 +50,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calgraph.datasets.handeye_synth import DEFAULT_BOARD, Chessboard, project_points
+from calgraph.datasets.handeye_synth import DEFAULT_BOARD, Chessboard
 from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
 from calgraph.datasets.registry import DatasetInfo, register, shared_dir
-from calgraph.estimation.conversions import as_transform, invert_transform, transform_from_rt
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import (
+    as_transform,
+    invert_transform,
+    project_points,
+    rotation_angles,
+    so3_exp_batch,
+    so3_log_batch,
+    transform_from_rt,
+)
 
 __all__ = [
     "CameraInfo",
@@ -622,37 +630,6 @@ def read_pose_stream(zip_path: str | Path, member: str) -> tuple[FloatArray, Flo
     return a[:, 0], T
 
 
-def _angles(R: FloatArray) -> FloatArray:
-    """(K,) rotation angles of (K, 3, 3) rotations."""
-    return np.arccos(np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
-
-
-def _log_so3(R: FloatArray) -> FloatArray:
-    """(K, 3) rotation vectors of (K, 3, 3) rotations (the principal logarithm)."""
-    angle = _angles(R)
-    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1) / 2.0
-    s = np.sin(angle)
-    scale = np.where(angle < 1e-9, 1.0, angle / np.where(s > 1e-12, s, 1.0))
-    out = w * scale[:, None]
-    for k in np.flatnonzero(angle > np.pi - 1e-6):  # near pi: axis from the symmetric part
-        B = (R[k] + np.eye(3)) / 2.0
-        axis = B[:, int(np.argmax(np.diag(B)))]
-        out[k] = axis / np.linalg.norm(axis) * angle[k]
-    return out
-
-
-def _exp_so3(w: FloatArray) -> FloatArray:
-    """(K, 3, 3) rotations of (K, 3) rotation vectors (Rodrigues)."""
-    a = np.linalg.norm(w, axis=1)
-    safe = np.where(a > 1e-15, a, 1.0)
-    k = w / safe[:, None]
-    Kx = np.zeros((len(w), 3, 3))
-    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    Kx[:, 1, 0], Kx[:, 2, 0], Kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s, c = np.sin(a)[:, None, None], (1 - np.cos(a))[:, None, None]
-    return np.eye(3) + s * Kx + c * (Kx @ Kx)
-
-
 def interpolate_poses(
     t: ArrayLike, T: ArrayLike, t_query: ArrayLike, max_gap_s: float = 0.1
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -673,7 +650,7 @@ def interpolate_poses(
     i0, i1 = jj[q] - 1, jj[q]
     s = (tq[q] - t[i0]) / (t[i1] - t[i0])
     R0, R1 = T[i0, :3, :3], T[i1, :3, :3]
-    R = R0 @ _exp_so3(s[:, None] * _log_so3(np.swapaxes(R0, 1, 2) @ R1))
+    R = R0 @ so3_exp_batch(s[:, None] * so3_log_batch(np.swapaxes(R0, 1, 2) @ R1))
     res = np.zeros((len(q), 4, 4))
     res[:, :3, :3] = R
     res[:, :3, 3] = (1 - s)[:, None] * T[i0, :3, 3] + s[:, None] * T[i1, :3, 3]
@@ -725,7 +702,7 @@ def _angular_speed(t: FloatArray, T: FloatArray, grid: FloatArray, half_window_s
     after, ok1 = interpolate_poses(t, T, grid + half_window_s, max_gap_s=0.2)
     out = np.full(len(grid), np.nan)
     ok = ok0 & ok1
-    out[ok] = _angles(np.swapaxes(before[ok, :3, :3], 1, 2) @ after[ok, :3, :3]) / (2 * half_window_s)
+    out[ok] = rotation_angles(np.swapaxes(before[ok, :3, :3], 1, 2) @ after[ok, :3, :3]) / (2 * half_window_s)
     return out
 
 

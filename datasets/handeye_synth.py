@@ -41,29 +41,31 @@ rotation at all).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
-import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calgraph.datasets.handeye_types import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
 from calgraph.datasets.registry import DatasetInfo, register
-from calgraph.estimation.conversions import invert_transform, transform_from_rt
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import (
+    PinholeCamera,
+    invert_transform,
+    project_points,
+    rotation_about,
+    transform_from_rt,
+    transform_from_twist,
+    uniform_rotation,
+)
 
 __all__ = [
     "MEASUREMENTS",
     "DEGENERATE_KINDS",
     "Chessboard",
-    "PinholeCamera",
     "DEFAULT_BOARD",
     "DEFAULT_CAMERA",
-    "se3_exp",
-    "se3_log",
-    "rotation_about",
-    "project_points",
     "make_random_session",
     "make_degenerate_session",
     "session_from_views",
@@ -103,52 +105,12 @@ class Chessboard:
         return np.array([(self.cols - 1) * self.square_m / 2, (self.rows - 1) * self.square_m / 2, 0.0])
 
 
-@dataclass(frozen=True)
-class PinholeCamera:
-    """Pinhole intrinsics with OpenCV plumb-bob distortion ``(k1, k2, p1, p2, k3)``.
-
-    Default: 1280 x 720 px, f = 700 px, close to the st_handeye camera; ``k3 = 0``
-    so the model is also exactly gtsam's ``Cal3DS2``.
-    """
-
-    fx: float = 700.0
-    fy: float = 700.0
-    cx: float = 640.0
-    cy: float = 360.0
-    width: int = 1280
-    height: int = 720
-    dist: tuple[float, float, float, float, float] = field(default=(-0.17, 0.03, 2e-4, -1e-4, 0.0))
-
-    @property
-    def K(self) -> FloatArray:
-        """(3, 3) intrinsic matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-
 DEFAULT_BOARD = Chessboard()
 DEFAULT_CAMERA = PinholeCamera()
 
 
 # ---------------------------------------------------------------------------------------------
 # small Lie-group helpers (gtsam's Pose3 conventions: tangent (w, v), rotation first)
-
-
-def se3_exp(xi: ArrayLike) -> FloatArray:
-    """(4, 4) ``Exp(xi)`` of a 6-vector ``xi = (w, v)`` (rad, m), gtsam ``Pose3.Expmap``."""
-    return np.asarray(gtsam.Pose3.Expmap(np.asarray(xi, dtype=float).reshape(6)).matrix(), dtype=float)
-
-
-def se3_log(T: ArrayLike) -> FloatArray:
-    """(6,) ``Log(T)`` of a (4, 4) transform, rotation first, gtsam ``Pose3.Logmap``."""
-    return np.asarray(gtsam.Pose3.Logmap(gtsam.Pose3(np.asarray(T, dtype=float))), dtype=float)
-
-
-def rotation_about(axis: ArrayLike, angle_rad: float) -> FloatArray:
-    """(3, 3) rotation by ``angle_rad`` about ``axis`` (normalised), Rodrigues' formula."""
-    a = np.asarray(axis, dtype=float).reshape(3)
-    a = a / np.linalg.norm(a)
-    Kx = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle_rad) * Kx + (1 - np.cos(angle_rad)) * (Kx @ Kx)
 
 
 def _random_unit(rng: np.random.Generator) -> FloatArray:
@@ -158,60 +120,11 @@ def _random_unit(rng: np.random.Generator) -> FloatArray:
 
 def _perturb(T: FloatArray, rot_sigma: float, trans_sigma: float, rng: np.random.Generator) -> FloatArray:
     xi = np.concatenate([rng.normal(0.0, 1.0, 3) * rot_sigma, rng.normal(0.0, 1.0, 3) * trans_sigma])
-    return T @ se3_exp(xi)
-
-
-def _uniform_rotation(rng: np.random.Generator) -> FloatArray:
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return T @ transform_from_twist(xi)
 
 
 # ---------------------------------------------------------------------------------------------
 # camera model
-
-
-def project_points(points_cam: ArrayLike, K: ArrayLike, dist: ArrayLike) -> FloatArray:
-    """Project camera-frame points to pixels, pinhole + OpenCV plumb-bob distortion.
-
-    Parameters
-    ----------
-    points_cam
-        (M, 3) points in the camera frame (z forward), metres.
-    K
-        (3, 3) intrinsics.
-    dist
-        (5,) ``(k1, k2, p1, p2, k3)`` (shorter vectors are zero-padded).
-
-    Returns
-    -------
-    (M, 2) pixel coordinates ``(u, v)``; NaN for points with ``z <= 0``.
-    """
-    P = np.asarray(points_cam, dtype=float).reshape(-1, 3)
-    K = np.asarray(K, dtype=float)
-    d = np.zeros(5)
-    dv = np.asarray(dist, dtype=float).ravel()
-    d[: min(5, dv.size)] = dv[:5]
-    k1, k2, p1, p2, k3 = d
-    z = P[:, 2]
-    ok = z > 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = np.where(ok, P[:, 0] / np.where(ok, z, 1.0), np.nan)
-        y = np.where(ok, P[:, 1] / np.where(ok, z, 1.0), np.nan)
-    r2 = x * x + y * y
-    radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
-    v = K[1, 1] * yd + K[1, 2]
-    return np.stack([u, v], axis=1)
 
 
 def _visible_pixels(points_cam: FloatArray, camera: PinholeCamera) -> FloatArray:
@@ -302,12 +215,12 @@ def random_X_Y(setup: str, rng: np.random.Generator) -> tuple[FloatArray, FloatA
     ``Y = T_hand_target`` (uniform rotation, translation within 10 cm).
     """
     _check_setup(setup)
-    small = transform_from_rt(_uniform_rotation(rng), rng.uniform(-0.1, 0.1, 3))
+    small = transform_from_rt(uniform_rotation(rng), rng.uniform(-0.1, 0.1, 3))
     yaw = rotation_about([0, 0, 1], rng.uniform(-np.pi, np.pi))
     if setup == "eye_in_hand":
         Y = transform_from_rt(yaw, np.array([0.6, 0.0, 0.0]) + rng.uniform(-0.1, 0.1, 3))
         return small, Y
-    X = transform_from_rt(_uniform_rotation(rng), np.array([0.9, 0.0, 0.6]) + rng.uniform(-0.1, 0.1, 3))
+    X = transform_from_rt(uniform_rotation(rng), np.array([0.9, 0.0, 0.6]) + rng.uniform(-0.1, 0.1, 3))
     return X, small
 
 

@@ -31,18 +31,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.gtsam_data import gtsam_data_dir
-from calgraph.datasets.localmap import (
-    LocalMap,
-    MapPair,
+from calgraph.datasets.localmap import LocalMap, MapPair, in_view_field, observe_points
+from calgraph.datasets.registry import DatasetInfo, register
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import (
     StereoParams,
-    in_view_field,
-    observe_points,
+    invert_transform,
     project_stereo,
+    transform_from_rt,
     triangulate_stereo,
 )
-from calgraph.datasets.registry import DatasetInfo, register
-from calgraph.estimation.conversions import invert_transform, transform_from_rt
-from calgraph.estimation.errors import InputError
 
 __all__ = [
     "LAYOUTS",

@@ -60,6 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import write_atomic
+from calgraph.estimation.geometry import matrices_from_quat_xyzw, quat_xyzw_from_matrices
 
 __all__ = [
     "Edge",
@@ -74,7 +75,6 @@ __all__ = [
     "pose_matrix",
     "pose_from_matrix",
     "connected_components",
-    "matrices_from_quat_xyzw",
     "validate",
     "G2O_TAGS",
     "TORO_TAGS",
@@ -211,53 +211,6 @@ def connected_components(ids: Sequence[int], edges: Iterable[tuple[int, int]]) -
 # --------------------------------------------------------------------------- rotations
 
 
-def _quat_xyzw_to_matrix(q: FloatArray) -> FloatArray:
-    """(..., 4) quaternions (x, y, z, w), normalised, -> (..., 3, 3)."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = (q[..., k] for k in range(4))
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
-
-
-#: (..., 4) quaternions (x, y, z, w) -> (..., 3, 3) rotation matrices (normalised first).
-matrices_from_quat_xyzw = _quat_xyzw_to_matrix
-
-
-def _matrix_to_quat_xyzw(R: FloatArray) -> FloatArray:
-    """(..., 3, 3) rotations -> (..., 4) quaternions (x, y, z, w) with w >= 0 (Shepperd's method)."""
-    R = np.asarray(R, dtype=float)
-    flat = R.reshape(-1, 3, 3)
-    out = np.empty((flat.shape[0], 4))
-    for k, M in enumerate(flat):
-        tr = M[0, 0] + M[1, 1] + M[2, 2]
-        cands = np.array([tr, M[0, 0], M[1, 1], M[2, 2]])
-        c = int(np.argmax(cands))
-        if c == 0:
-            s = math.sqrt(1.0 + tr) * 2
-            q = [(M[2, 1] - M[1, 2]) / s, (M[0, 2] - M[2, 0]) / s, (M[1, 0] - M[0, 1]) / s, 0.25 * s]
-        elif c == 1:
-            s = math.sqrt(1.0 + M[0, 0] - M[1, 1] - M[2, 2]) * 2
-            q = [0.25 * s, (M[0, 1] + M[1, 0]) / s, (M[0, 2] + M[2, 0]) / s, (M[2, 1] - M[1, 2]) / s]
-        elif c == 2:
-            s = math.sqrt(1.0 + M[1, 1] - M[0, 0] - M[2, 2]) * 2
-            q = [(M[0, 1] + M[1, 0]) / s, 0.25 * s, (M[1, 2] + M[2, 1]) / s, (M[0, 2] - M[2, 0]) / s]
-        else:
-            s = math.sqrt(1.0 + M[2, 2] - M[0, 0] - M[1, 1]) * 2
-            q = [(M[0, 2] + M[2, 0]) / s, (M[1, 2] + M[2, 1]) / s, 0.25 * s, (M[1, 0] - M[0, 1]) / s]
-        qa = np.array(q)
-        out[k] = qa if qa[3] >= 0 else -qa
-    return out.reshape(R.shape[:-2] + (4,))
-
-
 def _rpy_to_matrix(rpy: FloatArray) -> FloatArray:
     """(..., 3) roll, pitch, yaw -> (..., 3, 3) ``Rz(yaw) Ry(pitch) Rx(roll)``."""
     r, p, y = rpy[..., 0], rpy[..., 1], rpy[..., 2]
@@ -291,7 +244,7 @@ def pose_matrix(pose: ArrayLike) -> FloatArray:
         return np.array([[c, -s, p[0]], [s, c, p[1]], [0.0, 0.0, 1.0]])
     if p.shape == (7,):
         T = np.eye(4)
-        T[:3, :3] = _quat_xyzw_to_matrix(p[3:])
+        T[:3, :3] = matrices_from_quat_xyzw(p[3:])
         T[:3, 3] = p[:3]
         return T
     raise InputError(f"a pose has 3 (x, y, theta) or 7 (x, y, z, qx, qy, qz, qw) entries, got shape {p.shape}")
@@ -303,7 +256,7 @@ def pose_from_matrix(T: ArrayLike) -> FloatArray:
     if T.shape == (3, 3):
         return np.array([T[0, 2], T[1, 2], math.atan2(T[1, 0], T[0, 0])])
     if T.shape == (4, 4):
-        return np.concatenate([T[:3, 3], _matrix_to_quat_xyzw(T[:3, :3])])
+        return np.concatenate([T[:3, 3], quat_xyzw_from_matrices(T[:3, :3])])
     raise InputError(f"expected a 3x3 or 4x4 homogeneous matrix, got shape {T.shape}")
 
 
@@ -484,7 +437,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
             ids = ids2[:, 0]
             if tag == "VERTEX3":
                 R = _rpy_to_matrix(vals[:, 3:6])
-                vals = np.concatenate([vals[:, :3], _matrix_to_quat_xyzw(R)], axis=1)
+                vals = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
             elif tag == "VERTEX_SE3:QUAT":
                 _check_quaternions(vals[:, 3:], idx, p, tag)
             for r, (vid, k) in enumerate(zip(ids.tolist(), idx, strict=True)):
@@ -505,7 +458,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
                 meas, info = vals[:, :7], _symmetric_from_upper(vals[:, 7:], 6, _IU6)
             else:  # EDGE3
                 R = _rpy_to_matrix(vals[:, 3:6])
-                meas = np.concatenate([vals[:, :3], _matrix_to_quat_xyzw(R)], axis=1)
+                meas = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
                 info = _symmetric_from_upper(vals[:, 6:], 6, _IU6)
             _check_information(info, [k + 1 for k in idx], p)
             self_loop = ij[:, 0] == ij[:, 1]
@@ -631,7 +584,7 @@ def write_toro(g: PoseGraph, path: str | os.PathLike[str]) -> None:
     else:
 
         def rpy(p: FloatArray) -> list[float]:
-            return p[:3].tolist() + _matrix_to_rpy(_quat_xyzw_to_matrix(p[3:])).tolist()
+            return p[:3].tolist() + _matrix_to_rpy(matrices_from_quat_xyzw(p[3:])).tolist()
 
         lines += [f"VERTEX3 {v} {_fmt(rpy(g.poses[v]))}" for v in sorted(g.poses)]
         for e in g.edges:
@@ -664,7 +617,7 @@ def write_tum(path: str | os.PathLike[str], stamps_s: ArrayLike, poses: ArrayLik
     t = np.asarray(stamps_s, dtype=float).reshape(-1)
     P = np.asarray(poses, dtype=float)
     if P.ndim == 3:
-        P = np.concatenate([P[:, :3, 3], _matrix_to_quat_xyzw(P[:, :3, :3])], axis=1)
+        P = np.concatenate([P[:, :3, 3], quat_xyzw_from_matrices(P[:, :3, :3])], axis=1)
     if P.shape != (len(t), 7):
         raise InputError(f"expected poses of shape ({len(t)}, 7) or ({len(t)}, 4, 4), got {np.shape(poses)}")
     _atomic_write(path, "".join(f"{_fmt([ti, *row])}\n" for ti, row in zip(t.tolist(), P.tolist(), strict=True)))

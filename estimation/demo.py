@@ -24,9 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.demo_world import DemoConfig, DemoWorld, capture_view, make_demo_world
-from calgraph.datasets.localmap import LocalMap, StereoParams
+from calgraph.datasets.localmap import LocalMap
 from calgraph.datasets.posegraph_io import PoseGraph
-from calgraph.estimation.conversions import (
+from calgraph.estimation.geometry import (
+    StereoParams,
+    camera_model,
     compose_planar,
     invert_transform,
     planar_pose_from_matrix,
@@ -46,7 +48,7 @@ from calgraph.estimation.mapmerge import MatchConfig, MergeResult, merge_maps
 from calgraph.estimation.metrics import ate
 from calgraph.estimation.posegraph import PoseGraphSolution, solve_posegraph
 from calgraph.estimation.state import SharedState
-from calgraph.perception.flow_range import camera_model, range_from_flow, range_to_points
+from calgraph.perception.flow_range import range_from_flow, range_to_points
 from calgraph.perception.mountain import MountainClustering
 from calgraph.perception.pointcloud import fit_sphere, voxel_downsample
 from calgraph.planning.estar import plan_moving

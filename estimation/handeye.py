@@ -43,15 +43,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
-from calgraph.estimation.conversions import invert_transform, transform_from_rt
 from calgraph.estimation.errors import DegenerateError, InputError
-from calgraph.estimation.handeye_linear import (
-    LINEAR_METHODS,
-    check_handeye_data,
-    equation_terms,
+from calgraph.estimation.geometry import (
+    adjoint,
+    distortion5,
+    invert_transform,
+    project_points_with_jacobian,
+    skew,
     so3_log,
-    solve_linear,
+    transform_from_rt,
+    twist_from_transform,
 )
+from calgraph.estimation.handeye_linear import LINEAR_METHODS, check_handeye_data, equation_terms, solve_linear
 from calgraph.estimation.solve import optimize
 
 __all__ = [
@@ -60,11 +63,9 @@ __all__ = [
     "METHODS",
     "Observability",
     "HandEyeResult",
-    "adjoint",
     "pose_residual",
     "position_residual",
     "reprojection_residual",
-    "project_points",
     "camera_poses_from_points",
     "initial_guess",
     "build_graph",
@@ -95,18 +96,6 @@ def hand_key(i: int) -> int:
 # ---------------------------------------------------------------------------------------------
 # Lie-group pieces in numpy
 # ---------------------------------------------------------------------------------------------
-def _skew(w: FloatArray) -> FloatArray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def adjoint(T: FloatArray) -> FloatArray:
-    """6x6 adjoint of a (4, 4) pose in gtsam's (rotation, translation) order: ``[[R, 0], [t^ R, R]]``."""
-    R, t = T[:3, :3], T[:3, 3]
-    Ad = np.zeros((6, 6))
-    Ad[:3, :3] = R
-    Ad[3:, 3:] = R
-    Ad[3:, :3] = _skew(t) @ R
-    return Ad
 
 
 def _inv(T: FloatArray) -> FloatArray:
@@ -117,10 +106,6 @@ def _inv(T: FloatArray) -> FloatArray:
     out[:3, 3] = -Rt @ T[:3, 3]
     out[3] = (0.0, 0.0, 0.0, 1.0)
     return out
-
-
-def _pose3_log(T: FloatArray) -> FloatArray:
-    return np.asarray(gtsam.Pose3.Logmap(gtsam.Pose3(T)), dtype=float)
 
 
 _EMPTY = np.zeros((0, 6))
@@ -153,10 +138,10 @@ def pose_residual(
     """
     if not jacobians:
         Ainv = _inv(H) if setup == "eye_in_hand" else H
-        r = _pose3_log(_inv(B_meas) @ _inv(X) @ Ainv @ Y)
+        r = twist_from_transform(_inv(B_meas) @ _inv(X) @ Ainv @ Y)
         return r, _EMPTY, _EMPTY, _EMPTY
     B, dX, dY, dH = _eta_blocks(setup, X, Y, H)
-    r = _pose3_log(_inv(B_meas) @ B)
+    r = twist_from_transform(_inv(B_meas) @ B)
     Jl = np.asarray(gtsam.Pose3.LogmapDerivative(r), dtype=float)
     return r, Jl @ dX, Jl @ dY, Jl @ dH
 
@@ -198,47 +183,6 @@ def position_residual(
     return r, D2 @ dX, D2 @ dY, D2 @ dH
 
 
-def _dist5(dist: FloatArray | None) -> FloatArray:
-    d = np.zeros(5)
-    if dist is not None:
-        dd = np.asarray(dist, dtype=float).reshape(-1)
-        d[: min(5, dd.size)] = dd[:5]
-    return d
-
-
-def project_points(p_cam: FloatArray, K: FloatArray, dist: FloatArray | None) -> tuple[FloatArray, FloatArray]:
-    """Pinhole + plumb-bob projection of (M, 3) camera-frame points: pixels (M, 2) and d pixel / d p (M, 2, 3).
-
-    Distortion ``(k1, k2, p1, p2, k3)`` as in OpenCV's ``projectPoints`` (Brown-Conrady).
-    """
-    k1, k2, p1, p2, k3 = _dist5(dist)
-    z = np.maximum(p_cam[:, 2], 1e-9)
-    x, y = p_cam[:, 0] / z, p_cam[:, 1] / z
-    r2 = x * x + y * y
-    rad = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
-    drad = k1 + 2 * k2 * r2 + 3 * k3 * r2**2  # d rad / d r2
-    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    dxd_dx = rad + x * drad * 2 * x + 2 * p1 * y + p2 * 6 * x
-    dxd_dy = x * drad * 2 * y + 2 * p1 * x + p2 * 2 * y
-    dyd_dx = y * drad * 2 * x + p1 * 2 * x + 2 * p2 * y
-    dyd_dy = rad + y * drad * 2 * y + p1 * 6 * y + 2 * p2 * x
-    fx, s, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
-    u = np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=1)
-    m = p_cam.shape[0]
-    Jd = np.zeros((m, 2, 2))  # d u / d (x, y)
-    Jd[:, 0, 0] = fx * dxd_dx + s * dyd_dx
-    Jd[:, 0, 1] = fx * dxd_dy + s * dyd_dy
-    Jd[:, 1, 0] = fy * dyd_dx
-    Jd[:, 1, 1] = fy * dyd_dy
-    Jn = np.zeros((m, 2, 3))  # d (x, y) / d p
-    Jn[:, 0, 0] = 1 / z
-    Jn[:, 1, 1] = 1 / z
-    Jn[:, 0, 2] = -x / z
-    Jn[:, 1, 2] = -y / z
-    return u, np.einsum("mij,mjk->mik", Jd, Jn)
-
-
 def reprojection_residual(
     setup: str,
     X: FloatArray,
@@ -253,12 +197,12 @@ def reprojection_residual(
     B, dX, dY, dH = _eta_blocks(setup, X, Y, H)
     R = B[:3, :3]
     pc = q @ R.T + B[:3, 3]
-    u, Jp = project_points(pc, K, dist)
+    u, Jp = project_points_with_jacobian(pc, K, dist)
     m = q.shape[0]
     D = np.zeros((m, 3, 6))
     D[:, :, 3:] = R
     for j in range(m):
-        D[j, :, :3] = -_skew(R @ q[j]) @ R
+        D[j, :, :3] = -skew(R @ q[j]) @ R
     D2 = np.einsum("mij,mjk->mik", Jp, D).reshape(2 * m, 6)
     return (u - u_meas).reshape(-1), D2 @ dX, D2 @ dY, D2 @ dH
 
@@ -334,7 +278,7 @@ def camera_poses_from_points(data: HandEyeData, residual: str) -> FloatArray:
                 st.q.astype(np.float64),
                 st.obs.astype(np.float64),
                 np.asarray(data.K, dtype=float),
-                _dist5(data.dist),
+                distortion5(data.dist),
                 flags=cv2.SOLVEPNP_ITERATIVE,
             )
             if not ok:
@@ -721,7 +665,7 @@ def station_residuals(
         r2, *_ = _station_eval(data, st, X, Y, Hi, False)
         chi2 = float(np.sum((r2 / _station_sigmas(data, st)) ** 2))
         if T_base_hand_est is not None:
-            chi2 += float(np.sum((_pose3_log(invert_transform(H[i]) @ Hi) / hs) ** 2))
+            chi2 += float(np.sum((twist_from_transform(invert_transform(H[i]) @ Hi) / hs) ** 2))
         row["chi2"] = chi2
         out.append(row)
     return out
@@ -904,7 +848,7 @@ def estimate_sigmas(
                 groups["all"] += list(range(row, row + m))
             row += m
             # stacked_jacobian's prior rows carry zero residual (hands at their measurement): fill them
-            r[row : row + 6] = _pose3_log(_inv(H_meas[i]) @ res.T_base_hand[i]) / hs
+            r[row : row + 6] = twist_from_transform(_inv(H_meas[i]) @ res.T_base_hand[i]) / hs
             if residual == "pose":
                 groups["rot"] += list(range(row, row + 3))
                 groups["trans"] += list(range(row + 3, row + 6))

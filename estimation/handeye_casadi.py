@@ -20,9 +20,9 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.casadi_lie import LeastSquaresResult, minimize, perturbed_pose, pose3_log, robust_cost
-from calgraph.estimation.conversions import pose_error, transform_from_rt
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.handeye import RESIDUALS, _dist5, _hand_sigmas, _station_sigmas, _stations
+from calgraph.estimation.geometry import distortion5, pose_error, transform_from_rt
+from calgraph.estimation.handeye import RESIDUALS, _hand_sigmas, _station_sigmas, _stations
 
 __all__ = ["CrossCheck", "casadi_handeye"]
 
@@ -119,7 +119,7 @@ def casadi_handeye(
     hs = _hand_sigmas(data)
     dim = 12 + (6 * n if errors_in_variables else 0)
     K = None if data.K is None else np.asarray(data.K, dtype=float)
-    dist = _dist5(data.dist)
+    dist = distortion5(data.dist)
 
     def residuals(x: Any) -> Any:
         Xp = perturbed_pose(X0, x[0:6])

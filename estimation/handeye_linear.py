@@ -27,8 +27,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.handeye_types import SETUPS, HandEyeData
-from calgraph.estimation.conversions import as_transform, invert_transform, rotation_angle, transform_from_rt
 from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.geometry import (
+    as_transform,
+    invert_transform,
+    mean_transform,
+    project_to_so3,
+    skew,
+    so3_log_batch,
+    transform_from_rt,
+)
 
 __all__ = [
     "LINEAR_METHODS",
@@ -36,10 +44,6 @@ __all__ = [
     "check_handeye_data",
     "equation_terms",
     "relative_motions",
-    "so3_log",
-    "so3_exp",
-    "project_to_so3",
-    "mean_transform",
     "tsai_lenz",
     "park_martin",
     "daniilidis",
@@ -56,64 +60,6 @@ MIN_STATIONS = 3
 # ---------------------------------------------------------------------------------------------
 # small SO(3) helpers (numpy, vectorised where it pays)
 # ---------------------------------------------------------------------------------------------
-def _skew(w: FloatArray) -> FloatArray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def so3_exp(w: FloatArray) -> FloatArray:
-    """Rotation matrix (3, 3) of a rotation vector ``w`` (3,) in radians (Rodrigues)."""
-    w = np.asarray(w, dtype=float)
-    th = float(np.linalg.norm(w))
-    W = _skew(w)
-    if th < 1e-8:
-        return np.eye(3) + W + 0.5 * W @ W
-    return np.eye(3) + np.sin(th) / th * W + (1 - np.cos(th)) / th**2 * (W @ W)
-
-
-def so3_log(R: FloatArray) -> FloatArray:
-    """Rotation vector (3,) of a (3, 3) rotation, valid for angles up to pi."""
-    R = np.asarray(R, dtype=float)
-    th = rotation_angle(R)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if th < 1e-8:
-        return 0.5 * v
-    if th > np.pi - 1e-6:
-        # near pi: axis from the symmetric part
-        S = (R + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(S)))
-        axis = S[:, k] / np.sqrt(max(S[k, k], 1e-300))
-        if axis @ v < 0:
-            axis = -axis
-        return th * axis / np.linalg.norm(axis)
-    return th / (2.0 * np.sin(th)) * v
-
-
-def so3_log_batch(R: FloatArray) -> FloatArray:
-    """Rotation vectors (P, 3) of (P, 3, 3) rotations (vectorised :func:`so3_log`)."""
-    R = np.asarray(R, dtype=float)
-    v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
-    c = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    sn = np.linalg.norm(v, axis=1) / 2.0
-    th = np.arctan2(sn, c)
-    f = np.where(th < 1e-8, 0.5, th / (2.0 * np.where(sn < 1e-300, 1.0, sn)))
-    out = f[:, None] * v
-    near_pi = th > np.pi - 1e-6
-    for k in np.flatnonzero(near_pi):
-        out[k] = so3_log(R[k])
-    return out
-
-
-def project_to_so3(M: FloatArray) -> FloatArray:
-    """Nearest rotation (Frobenius norm) to a (3, 3) matrix."""
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
-
-
-def mean_transform(Ts: FloatArray) -> FloatArray:
-    """Chordal mean of rotations and arithmetic mean of translations of (N, 4, 4) transforms."""
-    R = project_to_so3(Ts[:, :3, :3].sum(axis=0))
-    return transform_from_rt(R, Ts[:, :3, 3].mean(axis=0))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -289,7 +235,7 @@ def tsai_lenz(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray]:
     Pp, *_ = np.linalg.lstsq(M, rhs, rcond=None)
     Px = 2.0 * Pp / np.sqrt(1.0 + Pp @ Pp)
     n2 = float(Px @ Px)
-    R_X = (1 - n2 / 2.0) * np.eye(3) + 0.5 * (np.outer(Px, Px) + np.sqrt(max(4.0 - n2, 0.0)) * _skew(Px))
+    R_X = (1 - n2 / 2.0) * np.eye(3) + 0.5 * (np.outer(Px, Px) + np.sqrt(max(4.0 - n2, 0.0)) * skew(Px))
     R_X = project_to_so3(R_X)
     return _with_y(A, B, transform_from_rt(R_X, _translation_lsq(Ar, Br, R_X)))
 

@@ -16,8 +16,8 @@ import numpy as np
 
 from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.cli import JobContext
-from calgraph.estimation.conversions import pose_error
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.handeye import METHODS, RESIDUALS, ROBUST_KERNELS, HandEyeResult, calibrate
 from calgraph.estimation.handeye_linear import LINEAR_METHODS
 from calgraph.estimation.recording import View

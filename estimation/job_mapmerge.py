@@ -11,8 +11,8 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.localmap import LocalMap, MapPair, read_mapmerge_json
 from calgraph.estimation.cli import JobContext
-from calgraph.estimation.conversions import pose_error
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.mapmerge import (
     EVALUATIONS,
     FINALS,

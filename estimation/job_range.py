@@ -36,17 +36,10 @@ from calgraph import datasets
 from calgraph.estimation.cli import JobContext
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import write_atomic
+from calgraph.estimation.geometry import CameraModel, PinholeCamera, SphericalCamera, camera_model
 from calgraph.estimation.recording import View
 from calgraph.estimation.state import Image, RangeImage, SharedState
-from calgraph.perception.flow_range import (
-    CameraModel,
-    PinholeCamera,
-    RangeResult,
-    SphericalCamera,
-    camera_model,
-    range_from_flow,
-    range_to_points,
-)
+from calgraph.perception.flow_range import RangeResult, range_from_flow, range_to_points
 
 __all__ = ["HELP", "add_arguments", "run", "log_range", "load_npz", "save_range_npy"]
 

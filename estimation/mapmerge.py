@@ -49,8 +49,8 @@ from scipy.spatial import cKDTree
 
 from calgraph.datasets.localmap import LocalMap, in_view_field
 from calgraph.estimation.alignment import umeyama
-from calgraph.estimation.conversions import as_transform, pose_error, transform_from_rt
 from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.geometry import as_transform, pose_error, transform_from_rt
 from calgraph.estimation.solve import SolveResult, optimize
 
 __all__ = [

@@ -18,8 +18,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from calgraph.datasets.posegraph_io import pose_matrix
 from calgraph.estimation.alignment import umeyama
-from calgraph.estimation.conversions import rotation_angle
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import rotation_angle
 
 __all__ = ["TrajectoryError", "as_transforms", "ate", "rpe", "marginal_covariances"]
 

@@ -31,8 +31,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from calgraph.estimation.conversions import quat_wxyz_from_matrix
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import quat_wxyz_from_matrix
 from calgraph.estimation.state import (
     Calibration,
     Camera,

@@ -81,7 +81,7 @@ def handeye_trial(
     """
     from calgraph.datasets.handeye_synth import make_random_session
     from calgraph.datasets.handeye_types import HandEyeSigmas
-    from calgraph.estimation.conversions import pose_error
+    from calgraph.estimation.geometry import pose_error
     from calgraph.estimation.handeye import calibrate
 
     r = float(np.deg2rad(rot_deg))

@@ -89,17 +89,22 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from calgraph.estimation.conversions import as_transform, invert_transform, transform_from_twist, twist_from_transform
 from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.geometry import (
+    CameraModel,
+    PinholeCamera,
+    SphericalCamera,
+    as_transform,
+    camera_model,
+    invert_transform,
+    transform_from_twist,
+    twist_from_transform,
+)
 
 __all__ = [
-    "PinholeCamera",
-    "SphericalCamera",
-    "CameraModel",
     "CameraVelocity",
     "Invalid",
     "RangeResult",
-    "camera_model",
     "motion_field",
     "inverse_range_from_derivatives",
     "estimate_noise_sigma",
@@ -112,160 +117,6 @@ FloatArray = NDArray[np.float64]
 
 #: Translations below this (metres per pair) count as zero.
 MIN_TRANSLATION_M = 1e-9
-
-
-# --------------------------------------------------------------------------- camera models
-
-
-@dataclass(frozen=True)
-class PinholeCamera:
-    """Planar pinhole camera: pixel ``(col, row) = K (x/z, y/z, 1)``; pixel centres at integer indices.
-
-    ``K`` (3, 3) upper triangular with ``K[2] = (0, 0, 1)``; frames are (H, W).
-    """
-
-    K: FloatArray
-
-    def rays(self, shape: tuple[int, int]) -> FloatArray:
-        """Unit ray of every pixel, (H, W, 3), camera frame."""
-        h, w = shape
-        cols, rows = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
-        pix = np.stack([cols, rows, np.ones_like(cols)], axis=-1)
-        d = pix @ np.linalg.inv(self.K).T
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-    def projection_jacobian(self, rays: FloatArray) -> FloatArray:
-        """``d(col, row)/dP`` at ``P = rays`` (H, W, 2, 3); multiply by 1/range for a point at that range."""
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
-        Jn = np.zeros(rays.shape[:-1] + (2, 3))
-        Jn[..., 0, 0] = 1.0 / z
-        Jn[..., 0, 2] = -x / z**2
-        Jn[..., 1, 1] = 1.0 / z
-        Jn[..., 1, 2] = -y / z**2
-        return np.einsum("ij,...jk->...ik", self.K[:2, :2], Jn)
-
-    def project(self, P: FloatArray) -> FloatArray:
-        """Pixel ``(col, row)`` (..., 2) of camera-frame points ``P`` (..., 3); NaN behind the camera."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = np.where(P[..., 2] > 1e-12, P[..., 2], np.nan)
-            x, y = P[..., 0] / z, P[..., 1] / z
-        K = self.K
-        return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
-
-
-@dataclass(frozen=True)
-class SphericalCamera:
-    """Spherical image: pixel ``(row, col)`` looks along azimuth ``theta[row, col]`` and elevation ``phi[row, col]``.
-
-    Ray ``d = (cos(phi) sin(theta), -sin(phi), cos(phi) cos(theta))`` in the
-    OpenCV camera frame (theta positive to the right, phi positive up; the
-    optical axis is theta = phi = 0). ``theta``, ``phi`` (H, W) radians,
-    smooth in the pixel indices (e.g. a regular grid).
-    """
-
-    theta: FloatArray
-    phi: FloatArray
-
-    def rays(self, shape: tuple[int, int]) -> FloatArray:
-        """Unit ray of every pixel, (H, W, 3), camera frame."""
-        if self.theta.shape != tuple(shape):
-            raise InputError(f"theta/phi have shape {self.theta.shape}, frames have {tuple(shape)}", field="theta")
-        t, p = self.theta, self.phi
-        return np.stack([np.cos(p) * np.sin(t), -np.sin(p), np.cos(p) * np.cos(t)], axis=-1)
-
-    def projection_jacobian(self, rays: FloatArray) -> FloatArray:
-        """``d(col, row)/dP`` at ``P = rays`` (H, W, 2, 3), through the local angle-to-pixel Jacobian."""
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
-        s2 = x**2 + z**2
-        s = np.sqrt(s2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            A = np.zeros(rays.shape[:-1] + (2, 3))
-            A[..., 0, 0] = z / s2
-            A[..., 0, 2] = -x / s2
-            A[..., 1, 0] = x * y / s
-            A[..., 1, 1] = -s
-            A[..., 1, 2] = z * y / s
-            # M = d(theta, phi)/d(col, row); pixel flow = M^-1 (angle flow).
-            M = np.empty(rays.shape[:-1] + (2, 2))
-            M[..., 0, 0] = np.gradient(self.theta, axis=1)
-            M[..., 0, 1] = np.gradient(self.theta, axis=0)
-            M[..., 1, 0] = np.gradient(self.phi, axis=1)
-            M[..., 1, 1] = np.gradient(self.phi, axis=0)
-            det = M[..., 0, 0] * M[..., 1, 1] - M[..., 0, 1] * M[..., 1, 0]
-            Minv = (
-                np.stack([np.stack([M[..., 1, 1], -M[..., 0, 1]], -1), np.stack([-M[..., 1, 0], M[..., 0, 0]], -1)], -2)
-                / det[..., None, None]
-            )
-        return np.einsum("...ij,...jk->...ik", Minv, A)
-
-    def project(self, P: FloatArray) -> FloatArray:
-        """Pixel ``(col, row)`` (..., 2) of camera-frame points ``P`` (..., 3).
-
-        Needs a regular grid (theta linear in the column only, phi linear in
-        the row only); raises :class:`InputError` otherwise.
-        """
-        t, p = self.theta, self.phi
-        h, w = t.shape
-        t_axis, p_axis = t[0], p[:, 0]
-        regular = (
-            np.allclose(t, t_axis[None, :], atol=1e-12)
-            and np.allclose(p, p_axis[:, None], atol=1e-12)
-            and np.allclose(np.diff(t_axis), t_axis[1] - t_axis[0], rtol=1e-6, atol=1e-12)
-            and np.allclose(np.diff(p_axis), p_axis[1] - p_axis[0], rtol=1e-6, atol=1e-12)
-        )
-        if not regular:
-            raise InputError("warping needs a regular theta/phi grid (theta per column, phi per row)", field="theta")
-        x, y, z = P[..., 0], P[..., 1], P[..., 2]
-        theta = np.arctan2(x, z)
-        phi = np.arctan2(-y, np.sqrt(x**2 + z**2))
-        col = (theta - t_axis[0]) / ((t_axis[-1] - t_axis[0]) / (w - 1))
-        row = (phi - p_axis[0]) / ((p_axis[-1] - p_axis[0]) / (h - 1))
-        return np.stack([col, row], axis=-1)
-
-
-CameraModel = PinholeCamera | SphericalCamera
-
-
-def camera_model(
-    K: ArrayLike | None = None, theta: ArrayLike | None = None, phi: ArrayLike | None = None
-) -> CameraModel:
-    """Validated camera model from ``K`` (3, 3), or from ``theta`` and ``phi`` (H, W) or axes ((W,), (H,)), radians.
-
-    Raises :class:`InputError` naming the field for a bad shape, non-finite
-    values, a singular ``K`` or an angle grid that does not vary.
-    """
-    if K is not None:
-        if theta is not None or phi is not None:
-            raise InputError("give either K (pinhole) or theta and phi (spherical), not both", field="K")
-        Km = np.asarray(K, dtype=float)
-        if Km.shape != (3, 3) or not np.all(np.isfinite(Km)):
-            raise InputError(f"K must be a finite 3x3 matrix, got shape {Km.shape}", field="K")
-        if not np.allclose(Km[2], [0.0, 0.0, 1.0]) or Km[1, 0] != 0 or Km[0, 0] <= 0 or Km[1, 1] <= 0:
-            raise InputError("K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0", field="K")
-        return PinholeCamera(Km)
-    if theta is None or phi is None:
-        raise InputError("a camera needs K (pinhole) or both theta and phi (spherical)", field="K")
-    t = np.asarray(theta, dtype=float)
-    p = np.asarray(phi, dtype=float)
-    if t.ndim == 1 and p.ndim == 1:
-        t, p = np.meshgrid(t, p)
-    if t.ndim != 2 or t.shape != p.shape:
-        raise InputError(
-            f"theta and phi must both be (H, W) (or (W,) and (H,)), got {t.shape} and {p.shape}", field="phi"
-        )
-    if min(t.shape) < 3:
-        raise InputError(f"theta/phi grids need at least 3x3 pixels, got {t.shape}", field="theta")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
-        raise InputError("theta and phi must be finite", field="theta")
-    if np.any(np.abs(p) >= np.pi / 2):
-        raise InputError("phi must lie strictly inside (-pi/2, pi/2) (the poles have no azimuth)", field="phi")
-    cam = SphericalCamera(t, p)
-    J = cam.projection_jacobian(cam.rays(t.shape))
-    if not np.all(np.isfinite(J)):
-        raise InputError(
-            "theta/phi grid is singular somewhere (angles do not change with the pixel index)", field="theta"
-        )
-    return cam
 
 
 # --------------------------------------------------------------------------- motion
@@ -611,7 +462,7 @@ def range_from_flow(
         coarse_cam: CameraModel
         if isinstance(camera, PinholeCamera):
             # cv2.pyrDown keeps the even pixels: fine (col, row) = 2 * coarse (col, row).
-            coarse_cam = PinholeCamera(np.diag([0.5, 0.5, 1.0]) @ camera.K)
+            coarse_cam = PinholeCamera.from_K(np.diag([0.5, 0.5, 1.0]) @ camera.K)
         else:
             coarse_cam = SphericalCamera(camera.theta[::2, ::2][:ch, :cw], camera.phi[::2, ::2][:ch, :cw])
         coarse = range_from_flow(

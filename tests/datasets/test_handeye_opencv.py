@@ -14,10 +14,10 @@ from calgraph.datasets.handeye_opencv import (
     opencv_robot_world,
     to_opencv_hand_eye,
 )
-from calgraph.datasets.handeye_synth import make_random_session, rotation_about
+from calgraph.datasets.handeye_synth import make_random_session
 from calgraph.datasets.handeye_types import HandEyeSigmas
-from calgraph.estimation.conversions import transform_from_rt
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import rotation_about, transform_from_rt
 
 EXACT = HandEyeSigmas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

@@ -24,17 +24,17 @@ from calgraph.datasets.handeye_real import (
     read_pose_file,
     read_pose_stream,
 )
-from calgraph.datasets.handeye_synth import (
-    Chessboard,
-    PinholeCamera,
-    make_random_session,
-    rotation_about,
-    sample_views,
-    session_from_views,
-)
+from calgraph.datasets.handeye_synth import Chessboard, make_random_session, sample_views, session_from_views
 from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
-from calgraph.estimation.conversions import invert_transform, quat_wxyz_from_matrix, rotation_angle, transform_from_rt
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import (
+    PinholeCamera,
+    invert_transform,
+    quat_wxyz_from_matrix,
+    rotation_about,
+    rotation_angle,
+    transform_from_rt,
+)
 
 
 def test_canonicalise_restores_flipped_and_mirrored_orderings() -> None:

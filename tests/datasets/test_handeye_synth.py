@@ -9,16 +9,10 @@ import pytest
 from scipy import stats
 
 from calgraph import datasets
-from calgraph.datasets.handeye_synth import (
-    Chessboard,
-    PinholeCamera,
-    make_degenerate_session,
-    make_random_session,
-    project_points,
-)
+from calgraph.datasets.handeye_synth import Chessboard, make_degenerate_session, make_random_session
 from calgraph.datasets.handeye_types import HandEyeSigmas
-from calgraph.estimation.conversions import invert_transform
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import PinholeCamera, invert_transform, project_points
 
 EXACT = HandEyeSigmas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

@@ -3,18 +3,10 @@ import json
 import numpy as np
 import pytest
 
-from calgraph.datasets.localmap import (
-    StereoParams,
-    in_view_field,
-    observe_points,
-    project_stereo,
-    read_mapmerge_json,
-    stereo_covariance_cam,
-    triangulate_stereo,
-    write_mapmerge_json,
-)
+from calgraph.datasets.localmap import in_view_field, observe_points, read_mapmerge_json, write_mapmerge_json
 from calgraph.datasets.mapmerge_synth import camera_pose, make_scene
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import StereoParams, project_stereo, stereo_covariance_cam, triangulate_stereo
 
 STEREO = StereoParams(baseline_m=0.12, focal_px=700.0, disparity_sigma_px=0.2)
 

@@ -11,8 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas, HandEyeTruth
-from calgraph.estimation.conversions import invert_transform, transform_from_rt
-from calgraph.estimation.handeye_linear import so3_exp
+from calgraph.estimation.geometry import invert_transform, so3_exp, transform_from_rt
 
 FloatArray = NDArray[np.float64]
 
@@ -76,9 +75,9 @@ def make_session(
     obs = pc + (rng.normal(0, sig.point_m, pc.shape) if noise else 0.0)
     Kmat = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]]) if K is None else K
     dist = np.array([-0.1, 0.02, 0.001, -0.0005, 0.0])
-    from calgraph.estimation.handeye import project_points
+    from calgraph.estimation.geometry import project_points_with_jacobian
 
-    pix = np.stack([project_points(p, Kmat, dist)[0] for p in pc])
+    pix = np.stack([project_points_with_jacobian(p, Kmat, dist)[0] for p in pc])
     pix = pix + (rng.normal(0, sig.pixel_px, pix.shape) if noise else 0.0)
     return HandEyeData(
         setup=setup,

@@ -4,16 +4,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from calgraph.estimation.conversions import (
+from calgraph.estimation.conversions import matrix_from_pose3, pose3_from_matrix
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import (
     as_transform,
     invert_transform,
-    matrix_from_pose3,
     matrix_from_quat_wxyz,
-    pose3_from_matrix,
     quat_wxyz_from_matrix,
     rotation_angle,
 )
-from calgraph.estimation.errors import InputError
 
 vec6 = st.lists(st.floats(-3, 3, allow_nan=False), min_size=6, max_size=6)
 
@@ -58,7 +57,7 @@ def test_as_transform_refuses_bad_blocks():
 @settings(max_examples=50, deadline=None)
 @given(vec6, vec6)
 def test_planar_pose_helpers_match_gtsam_pose2(a, b):
-    from calgraph.estimation.conversions import (
+    from calgraph.estimation.geometry import (
         compose_planar,
         planar_pose_from_matrix,
         planar_pose_matrix,

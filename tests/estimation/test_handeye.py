@@ -10,8 +10,8 @@ import pytest
 from handeye_sim import exp_se3, make_session, random_pose
 
 from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
-from calgraph.estimation.conversions import invert_transform, pose_error, transform_from_rt
 from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.geometry import invert_transform, pose_error, so3_exp, transform_from_rt
 from calgraph.estimation.handeye import (
     analyse_observability,
     calibrate,
@@ -20,7 +20,6 @@ from calgraph.estimation.handeye import (
     reprojection_residual,
     stacked_jacobian,
 )
-from calgraph.estimation.handeye_linear import so3_exp
 
 
 def _numeric_jacobians(f, X, Y, H, h=1e-6):  # type: ignore[no-untyped-def]

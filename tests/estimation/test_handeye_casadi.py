@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from handeye_sim import make_session
 
-from calgraph.estimation.conversions import pose_error
+from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.handeye import calibrate
 from calgraph.estimation.handeye_casadi import casadi_handeye
 

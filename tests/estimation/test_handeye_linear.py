@@ -7,15 +7,9 @@ import pytest
 from handeye_sim import make_session
 
 from calgraph.datasets.handeye_types import HandEyeSigmas
-from calgraph.estimation.conversions import pose_error
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.handeye_linear import (
-    LINEAR_METHODS,
-    equation_terms,
-    so3_exp,
-    so3_log,
-    solve_linear,
-)
+from calgraph.estimation.geometry import pose_error, so3_exp, so3_log
+from calgraph.estimation.handeye_linear import LINEAR_METHODS, equation_terms, solve_linear
 
 
 @pytest.mark.parametrize("setup", ["eye_in_hand", "eye_to_hand"])

@@ -7,12 +7,11 @@ import pytest
 from scipy import ndimage
 
 from calgraph.datasets.flow_synth import make_sequence
-from calgraph.estimation.conversions import transform_from_twist
 from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.geometry import camera_model, transform_from_twist
 from calgraph.perception.flow_range import (
     CameraVelocity,
     Invalid,
-    camera_model,
     estimate_noise_sigma,
     fuse_inverse_range,
     inverse_range_from_derivatives,
