@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from calgraph.estimation.errors import InputError, SolverError
+from calgraph.estimation.errors import SolverError
 
 __all__ = [
     "skew",
@@ -33,7 +33,6 @@ __all__ = [
     "perturbed_pose",
     "LeastSquaresResult",
     "solve_least_squares",
-    "robust_cost",
     "minimize",
 ]
 
@@ -120,21 +119,6 @@ class LeastSquaresResult:
     cost: float
     iterations: int
     success: bool
-
-
-def robust_cost(e2: Any, kernel: str | None, k: float) -> Any:
-    """gtsam's m-estimator cost ``rho`` of a factor whose squared whitened residual norm is ``e2``.
-
-    ``None`` or ``"none"``: ``e2 / 2``; ``"huber"``: ``e2 / 2`` within ``k``, ``k |e| - k^2 / 2``
-    beyond; ``"cauchy"``: ``k^2 / 2 log(1 + e2 / k^2)`` (gtsam's ``noiseModel.mEstimator``).
-    """
-    if kernel in (None, "none"):
-        return 0.5 * e2
-    if kernel == "huber":
-        return ca.if_else(e2 <= k * k, 0.5 * e2, k * ca.sqrt(e2 + 1e-300) - 0.5 * k * k, True)
-    if kernel == "cauchy":
-        return 0.5 * k * k * ca.log(1 + e2 / (k * k))
-    raise InputError(f"unknown robust kernel {kernel!r}; expected huber, cauchy or none", field="--robust")
 
 
 #: IPOPT exits that mean converged; "search direction too small" is its report once the step is

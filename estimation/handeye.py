@@ -55,6 +55,7 @@ from calgraph.estimation.geometry import (
     twist_from_transform,
 )
 from calgraph.estimation.handeye_linear import LINEAR_METHODS, check_handeye_data, equation_terms, solve_linear
+from calgraph.estimation.robust import check_kernel, robust_noise
 from calgraph.estimation.solve import optimize
 
 __all__ = [
@@ -307,15 +308,7 @@ def initial_guess(
 # ---------------------------------------------------------------------------------------------
 def _noise(sigmas: FloatArray, robust: str | None, robust_k: float | None) -> Any:
     base = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigmas, dtype=float))
-    if robust is None:
-        return base
-    if robust == "huber":
-        est = gtsam.noiseModel.mEstimator.Huber.Create(1.345 if robust_k is None else robust_k)
-    elif robust == "cauchy":
-        est = gtsam.noiseModel.mEstimator.Cauchy.Create(2.3849 if robust_k is None else robust_k)
-    else:
-        raise InputError(f"unknown robust kernel {robust!r}; expected one of {ROBUST_KERNELS}", field="--robust")
-    return gtsam.noiseModel.Robust.Create(est, base)
+    return robust_noise(base, check_kernel(robust, ROBUST_KERNELS), robust_k)
 
 
 def _make_factor(data: HandEyeData, st: _Station, i: int, noise: Any, hand_fixed: FloatArray | None) -> Any:

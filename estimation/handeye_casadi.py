@@ -19,10 +19,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.handeye_types import HandEyeData
-from calgraph.estimation.casadi_lie import LeastSquaresResult, minimize, perturbed_pose, pose3_log, robust_cost
+from calgraph.estimation.casadi_lie import LeastSquaresResult, minimize, perturbed_pose, pose3_log
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import distortion5, pose_error, transform_from_rt
 from calgraph.estimation.handeye import RESIDUALS, _hand_sigmas, _station_sigmas, _stations
+from calgraph.estimation.robust import casadi_cost
 
 __all__ = ["CrossCheck", "casadi_handeye"]
 
@@ -89,7 +90,7 @@ def _solve_sx(residual: Any, n: int, tolerance: float, robust: str | None = None
     blocks = residual(x)
     f = 0
     for kind, r in blocks:
-        f = f + robust_cost(ca.dot(r, r), robust if kind == "station" else None, k)
+        f = f + casadi_cost(ca.dot(r, r), robust if kind == "station" else None, k)
     return minimize(x, f, name="the hand/eye cost", tolerance=tolerance)
 
 

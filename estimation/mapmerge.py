@@ -51,6 +51,7 @@ from calgraph.datasets.localmap import LocalMap, in_view_field
 from calgraph.estimation.alignment import umeyama
 from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import as_transform, pose_error, transform_from_rt
+from calgraph.estimation.robust import robust_noise
 from calgraph.estimation.solve import SolveResult, optimize
 
 __all__ = [
@@ -832,15 +833,7 @@ class TransformEstimate:
 
 
 def _noise(C: FloatArray, robust: str, k: float) -> Any:
-    g = gtsam.noiseModel.Gaussian.Covariance(np.ascontiguousarray(C))
-    if robust == "none":
-        return g
-    est = (
-        gtsam.noiseModel.mEstimator.Huber.Create(k)
-        if robust == "huber"
-        else gtsam.noiseModel.mEstimator.Cauchy.Create(k)
-    )
-    return gtsam.noiseModel.Robust.Create(est, g)
+    return robust_noise(gtsam.noiseModel.Gaussian.Covariance(np.ascontiguousarray(C)), robust, k)
 
 
 def _pose_point_error(meas: FloatArray, planar: bool, this: Any, values: Any, H: Any) -> FloatArray:
@@ -986,7 +979,8 @@ def cross_check_casadi(
     """
     import casadi as ca
 
-    from calgraph.estimation.casadi_lie import minimize, perturbed_pose, robust_cost
+    from calgraph.estimation.casadi_lie import minimize, perturbed_pose
+    from calgraph.estimation.robust import casadi_cost
 
     M = np.asarray(matches, dtype=np.int64).reshape(-1, 2)
     planar = est.planar
@@ -1011,7 +1005,7 @@ def cross_check_casadi(
         Wb = np.linalg.inv(np.linalg.cholesky(Cb[j, :dim, :dim]))
         ra = ca.DM(Wa) @ (ca.DM(map_a.points[i, :dim]) - Lm)
         rb = ca.DM(Wb) @ (R.T @ (Lm - t) - ca.DM(map_b.points[j, :dim]))
-        f += robust_cost(ca.dot(ra, ra), est.robust, robust_k) + robust_cost(ca.dot(rb, rb), est.robust, robust_k)
+        f += casadi_cost(ca.dot(ra, ra), est.robust, robust_k) + casadi_cost(ca.dot(rb, rb), est.robust, robust_k)
     sol = minimize(x, f, name="the map-merge cost", max_iterations=500, tolerance=1e-12)
     xs = sol.x
     if planar:

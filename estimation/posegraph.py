@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from calgraph.datasets.posegraph_io import Edge, PoseGraph, pose_from_matrix, pose_matrix
 from calgraph.estimation.certify import sesync_weights
 from calgraph.estimation.errors import InputError, SolverError
+from calgraph.estimation.robust import m_estimator
 from calgraph.estimation.solve import OPTIMIZERS, IterationHook, SolveResult, optimize
 
 __all__ = [
@@ -59,8 +60,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 ROBUST_KERNELS = ("huber", "cauchy", "gemanmcclure", "gnc")
-#: default kernel widths in whitened units: Huber 95% efficiency, Cauchy 95% efficiency, Geman-McClure c=1
-_KERNEL_DEFAULTS = {"huber": 1.345, "cauchy": 2.3849, "gemanmcclure": 1.0, "tukey": 4.6851}
 INITIALISATIONS = ("file", "odometry", "chordal", "shonan")
 WEIGHTS = ("file", "sesync")
 _PRIOR_SIGMA = 1e-6
@@ -120,20 +119,6 @@ def values_to_poses(dim: int, values: Any, ids: list[int]) -> dict[int, FloatArr
 def odometry_edges(graph: PoseGraph) -> NDArray[np.bool_]:
     """(m,) True for edges between consecutive ids (odometry), False for loop closures."""
     return np.array([abs(e.j - e.i) == 1 for e in graph.edges], dtype=bool)
-
-
-def _kernel(name: str, param: float | None) -> Any:
-    k = _KERNEL_DEFAULTS[name] if param is None else float(param)
-    me = gtsam.noiseModel.mEstimator
-    if name == "huber":
-        return me.Huber.Create(k)
-    if name == "cauchy":
-        return me.Cauchy.Create(k)
-    if name == "gemanmcclure":
-        return me.GemanMcClure.Create(k)
-    if name == "tukey":
-        return me.Tukey.Create(k)
-    raise InputError(f"unknown robust kernel {name!r}; expected one of {ROBUST_KERNELS}", field="--robust")
 
 
 @dataclass
@@ -201,7 +186,7 @@ def build_graph(
             base = gtsam.noiseModel.Diagonal.Precisions(prec)
         kern = robust if robust not in (None, "gnc") else (e.kernel[0] if e.kernel else None)
         kparam = robust_param if robust not in (None, "gnc") else (e.kernel[1] if e.kernel else None)
-        model = gtsam.noiseModel.Robust.Create(_kernel(kern, kparam), base) if kern else base
+        model = gtsam.noiseModel.Robust.Create(m_estimator(kern, kparam), base) if kern else base
         fg.add((Between if weights == "file" else Frobenius)(e.i, e.j, Z, model))
     edge_graph = gtsam.NonlinearFactorGraph(fg)
     if anchors is None:

@@ -51,7 +51,7 @@ def test_least_squares_finds_rosenbrock_minimum():
 
 @pytest.mark.parametrize(("kernel", "k"), [("huber", 1.345), ("cauchy", 2.3849)])
 def test_robust_cost_equals_gtsams_m_estimator_loss(kernel, k):
-    from calgraph.estimation.casadi_lie import robust_cost
+    from calgraph.estimation.robust import casadi_cost as robust_cost
 
     make = gtsam.noiseModel.mEstimator.Huber if kernel == "huber" else gtsam.noiseModel.mEstimator.Cauchy
     m = make.Create(k)
