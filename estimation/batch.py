@@ -421,7 +421,7 @@ def _run_cli_task(task: Task) -> Mapping[str, Any]:
 
 
 def _flatten(x: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    from calgraph.estimation.cli import to_jsonable
+    from calgraph.estimation.files import to_jsonable
 
     out: dict[str, Any] = {}
     for k, v in x.items():
@@ -564,7 +564,7 @@ class _ResultsWriter:
             self.f.seek(truncate_at)
 
     def write(self, rec: dict[str, Any]) -> None:
-        from calgraph.estimation.cli import to_jsonable
+        from calgraph.estimation.files import to_jsonable
 
         self.f.write((json.dumps(to_jsonable(rec), sort_keys=True, allow_nan=False) + "\n").encode())
         self.f.flush()

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
@@ -31,9 +30,10 @@ from typing import Any, NoReturn, TypeVar
 import numpy as np
 
 from calgraph.estimation.errors import CalgraphError
+from calgraph.estimation.files import to_jsonable
 from calgraph.estimation.state import SharedState
 
-__all__ = ["main", "JobContext", "to_jsonable", "COMMANDS"]
+__all__ = ["main", "JobContext", "COMMANDS"]
 
 #: subcommand -> module defining it. Order is the order in ``--help``.
 COMMANDS: dict[str, str] = {
@@ -82,24 +82,6 @@ class JobContext:
         from tqdm import tqdm
 
         yield from tqdm(iterable, total=total, desc=desc, disable=self.quiet, file=sys.stderr, leave=False)
-
-
-def to_jsonable(x: Any) -> Any:
-    """Numpy arrays and scalars to lists and floats; NaN and inf to None."""
-    if isinstance(x, dict):
-        return {str(k): to_jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [to_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return to_jsonable(x.tolist())
-    if isinstance(x, (np.bool_, bool)):
-        return bool(x)
-    if isinstance(x, (np.integer, int)):
-        return int(x)
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    return x
 
 
 def _load(name: str) -> ModuleType:

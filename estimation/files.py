@@ -9,13 +9,17 @@ step. This module imports nothing from the project but the errors, so every pack
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from calgraph.estimation.errors import InputError
 
-__all__ = ["write_atomic"]
+__all__ = ["to_jsonable", "write_atomic"]
 
 
 def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, field: str | None = None) -> Path:
@@ -42,3 +46,21 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, field: str 
             os.unlink(tmp)
         raise
     return p
+
+
+def to_jsonable(x: Any) -> Any:
+    """Numpy arrays and scalars to lists and floats; NaN and inf to None."""
+    if isinstance(x, dict):
+        return {str(k): to_jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return to_jsonable(x.tolist())
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer, int)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    return x
