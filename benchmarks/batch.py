@@ -4,7 +4,7 @@ Usage::
 
     nice -n 10 /work/venv/bin/python benchmarks/batch.py [--quick] [--task NAME] [--reps R]
 
-Each configuration runs the same sweep (``estimation.batch.run_sweep``) ``R`` times; times are medians.
+Each configuration runs the same sweep (``calgraph.estimation.batch.run_sweep``) ``R`` times; times are medians.
 "total" is the wall time of the whole call (pool or cluster start-up included), "start-up" the median
 time to start and stop the same pool/cluster around one task of the sweep (imports included), and
 "speed-up" is the 1-worker time over the 2-worker time of the same executor, measured in the same run.
@@ -20,7 +20,7 @@ import platform
 import statistics
 import time
 
-from calgraph.estimation import batch  # noqa: E402
+from calgraph.estimation import batch
 
 
 def sweep_spec(task: str, quick: bool) -> batch.SweepSpec:
