@@ -30,8 +30,7 @@ from tqdm import tqdm
 
 from calgraph.datasets.mapmerge_synth import make_scene  # noqa: E402
 from calgraph.estimation import mapmerge as mm
-from calgraph.estimation.alignment import umeyama  # noqa: E402
-from calgraph.estimation.geometry import pose_error
+from calgraph.estimation.geometry import pose_error, umeyama
 
 COMBOS = list(itertools.product(["all", "overlap"], ["fixed", "gradual"], ["fixed", "variable"]))
 

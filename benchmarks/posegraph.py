@@ -1,6 +1,6 @@
 """Pose-graph benchmark: published optima + certificates, pipeline overhead vs plain gtsam, GNC robustness.
 
-Run: ``nice -n 10 /work/venv/bin/python benchmarks/posegraph.py [--quick]``; prints markdown tables.
+Run: ``nice -n 10 python -m benchmarks.posegraph [--quick]``; prints markdown tables.
 
 1. Optima: every pose graph in ``../shared/datasets/posegraph`` and the gtsam-shipped ones, solved
    with SE-Sync weights (chordal init, LM); the SE-Sync objective against the published optimum
@@ -24,10 +24,9 @@ from pathlib import Path
 import gtsam
 import numpy as np
 
-from calgraph.datasets.gtsam_data import gtsam_data_dir, shared_posegraph_dir  # noqa: E402
-from calgraph.datasets.posegraph_io import PoseGraph, read_g2o, read_posegraph  # noqa: E402
-from calgraph.estimation.certify import certify  # noqa: E402
-from calgraph.estimation.posegraph import solve_and_certify, solve_posegraph  # noqa: E402
+from calgraph.datasets.gtsam_data import gtsam_data_dir, shared_posegraph_dir
+from calgraph.datasets.posegraph_io import read_g2o, read_posegraph
+from calgraph.estimation.posegraph import PoseGraph, certify, solve_and_certify, solve_posegraph
 
 PUBLISHED = {"manhattan": 6.432e3, "CSAIL": 3.170e1, "intel": 5.235e1, "sphere2500": 1.687e3}
 SHIPPED = [

@@ -5,7 +5,7 @@ copied into this repository. Formats: g2o (``VERTEX_SE2``/``EDGE_SE2``,
 ``VERTEX_SE3:QUAT``/``EDGE_SE3:QUAT``) and TORO (``VERTEX2``/``EDGE2``,
 ``VERTEX3``/``EDGE3``). Units: metres and radians; each edge is the relative
 pose ``T_i_j`` of vertex j in vertex i's frame. ``datasets.load(name)`` returns
-a parsed :class:`datasets.posegraph_io.PoseGraph`; :func:`posegraph_file`
+a parsed :class:`calgraph.estimation.posegraph.graph.PoseGraph`; :func:`posegraph_file`
 gives the file.
 """
 
@@ -17,8 +17,9 @@ from dataclasses import dataclass
 from functools import cache, partial
 from pathlib import Path
 
-from calgraph.datasets.posegraph_io import PoseGraph, read_posegraph
+from calgraph.datasets.posegraph_io import read_posegraph
 from calgraph.datasets.registry import DatasetInfo, register, shared_dir
+from calgraph.estimation.posegraph.graph import PoseGraph
 
 __all__ = [
     "gtsam_data_dir",

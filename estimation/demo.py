@@ -25,7 +25,6 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.demo_world import DemoConfig, DemoWorld, capture_view, make_demo_world
 from calgraph.datasets.localmap import LocalMap
-from calgraph.datasets.posegraph_io import PoseGraph
 from calgraph.estimation.geometry import (
     StereoParams,
     camera_model,
@@ -45,8 +44,7 @@ from calgraph.estimation.job_plan import log_plan
 from calgraph.estimation.job_posegraph import log_posegraph
 from calgraph.estimation.job_range import log_range
 from calgraph.estimation.mapmerge import MatchConfig, MergeResult, merge_maps
-from calgraph.estimation.metrics import ate
-from calgraph.estimation.posegraph import PoseGraphSolution, solve_posegraph
+from calgraph.estimation.posegraph import PoseGraph, PoseGraphSolution, ate, solve_posegraph
 from calgraph.estimation.state import SharedState
 from calgraph.perception.flow_range import range_from_flow, range_to_points
 from calgraph.perception.mountain import MountainClustering

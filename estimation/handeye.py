@@ -263,7 +263,7 @@ def _hand_sigmas(data: HandEyeData) -> FloatArray:
 
 def camera_poses_from_points(data: HandEyeData, residual: str) -> FloatArray:
     """Per-station ``T_cam_target`` (N, 4, 4) from points (Kabsch) or pixels (OpenCV PnP), for the initial guess."""
-    from calgraph.estimation.alignment import umeyama
+    from calgraph.estimation.geometry import umeyama
 
     out = []
     for st in _stations(data, residual):

@@ -2,8 +2,7 @@
 
 Library use (what the end-to-end demo calls)::
 
-    from calgraph.datasets.posegraph_io import PoseGraph
-    from calgraph.estimation.posegraph import solve_posegraph
+    from calgraph.estimation.posegraph import PoseGraph, solve_posegraph
     from calgraph.estimation.job_posegraph import log_posegraph
 
     g = PoseGraph(dim=3, poses={0: start0, 1: start1, ...})
@@ -25,7 +24,6 @@ import numpy as np
 
 from calgraph import datasets
 from calgraph.datasets.posegraph_io import (
-    PoseGraph,
     read_g2o,
     read_posegraph,
     read_toro,
@@ -35,7 +33,14 @@ from calgraph.datasets.posegraph_io import (
 )
 from calgraph.estimation.cli import JobContext
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, PoseGraphSolution, solve_posegraph
+from calgraph.estimation.posegraph import (
+    INITIALISATIONS,
+    ROBUST_KERNELS,
+    WEIGHTS,
+    PoseGraph,
+    PoseGraphSolution,
+    solve_posegraph,
+)
 from calgraph.estimation.recording import View
 from calgraph.estimation.state import SharedState
 
@@ -199,8 +204,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
         elif sol.robust is not None:
             result["certificate"] = {"reason": "no certificate for robust objectives"}
         else:
-            from calgraph.estimation.certify import certify
-            from calgraph.estimation.posegraph import solve_and_certify
+            from calgraph.estimation.posegraph import certify, solve_and_certify
 
             cert = certify(graph, sol.poses)
             if cert.certified is not True:
@@ -226,7 +230,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
             }
             ctx.log(f"certification: {cert.reason}")
     if args.cross_check:
-        from calgraph.estimation.posegraph_casadi import solve_posegraph_casadi
+        from calgraph.estimation.posegraph import solve_posegraph_casadi
 
         if sol.weights != "file" or sol.robust is not None:
             raise InputError("--cross-check re-solves the file-weighted least-squares objective", field="--cross-check")
@@ -239,7 +243,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
             ),
         }
     if args.ground_truth:
-        from calgraph.estimation.metrics import ate, rpe
+        from calgraph.estimation.posegraph import ate, rpe
 
         ids = sorted(sol.poses)
         gt = _ground_truth(args.ground_truth, ids)
@@ -251,7 +255,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
         result["rpe_rmse_m"] = r.rmse
         result["rpe_rot_rmse_deg"] = r.rot_rmse_deg
     if args.marginals:
-        from calgraph.estimation.metrics import marginal_covariances
+        from calgraph.estimation.posegraph import marginal_covariances
 
         try:
             keys = [int(s) for s in args.marginals.split(",") if s.strip()]

@@ -48,9 +48,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from calgraph.datasets.localmap import LocalMap, in_view_field
-from calgraph.estimation.alignment import umeyama
 from calgraph.estimation.errors import DegenerateError, InputError
-from calgraph.estimation.geometry import as_transform, pose_error, transform_from_rt
+from calgraph.estimation.geometry import as_transform, pose_error, transform_from_rt, umeyama
 from calgraph.estimation.robust import robust_noise
 from calgraph.estimation.solve import SolveResult, optimize
 

@@ -7,6 +7,7 @@
 numpy <-> gtsam types are in :mod:`calgraph.estimation.conversions`.
 """
 
+from calgraph.estimation.geometry.alignment import Alignment, umeyama
 from calgraph.estimation.geometry.camera import (
     CameraModel,
     PinholeCamera,
@@ -53,6 +54,7 @@ from calgraph.estimation.geometry.stereo import (
 )
 
 __all__ = [
+    "Alignment",
     "CameraModel",
     "PinholeCamera",
     "SphericalCamera",
@@ -90,5 +92,6 @@ __all__ = [
     "transform_from_twist",
     "twist_from_transform",
     "triangulate_stereo",
+    "umeyama",
     "uniform_rotation",
 ]

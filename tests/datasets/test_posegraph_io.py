@@ -13,9 +13,6 @@ from hypothesis import strategies as st
 from calgraph import datasets
 from calgraph.datasets.gtsam_data import count_tags, gtsam_data_dir, posegraph_file
 from calgraph.datasets.posegraph_io import (
-    PoseGraph,
-    pose_from_matrix,
-    pose_matrix,
     read_g2o,
     read_posegraph,
     read_toro,
@@ -25,7 +22,7 @@ from calgraph.datasets.posegraph_io import (
     write_tum,
 )
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.posegraph import build_graph, poses_to_values
+from calgraph.estimation.posegraph import PoseGraph, build_graph, pose_from_matrix, pose_matrix, poses_to_values
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 

@@ -8,9 +8,8 @@ from calgraph.datasets.gtsam_data import gtsam_data_dir
 from calgraph.datasets.localmap import LocalMap, MapPair, write_mapmerge_json
 from calgraph.datasets.mapmerge_synth import camera_pose, make_scene
 from calgraph.estimation import mapmerge as mm
-from calgraph.estimation.alignment import umeyama
 from calgraph.estimation.errors import DegenerateError, InputError
-from calgraph.estimation.geometry import pose_error
+from calgraph.estimation.geometry import pose_error, umeyama
 from calgraph.estimation.recording import read_entity_rows
 
 

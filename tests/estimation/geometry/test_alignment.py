@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from calgraph.estimation.alignment import umeyama
 from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.geometry import umeyama
 
 
 def test_exact_similarity_is_recovered():

@@ -34,9 +34,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from calgraph.datasets.posegraph_io import PoseGraph
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import matrices_from_quat_xyzw
+from calgraph.estimation.posegraph.graph import PoseGraph
 
 __all__ = ["sesync_weights", "sesync_cost", "data_matrix", "Certificate", "certify", "rotations_translations"]
 

@@ -16,10 +16,9 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calgraph.datasets.posegraph_io import pose_matrix
-from calgraph.estimation.alignment import umeyama
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.geometry import rotation_angle
+from calgraph.estimation.geometry import rotation_angle, umeyama
+from calgraph.estimation.posegraph.graph import pose_matrix
 
 __all__ = ["TrajectoryError", "as_transforms", "ate", "rpe", "marginal_covariances"]
 

@@ -1,6 +1,6 @@
 """Independent re-solve of a pose graph's objective in CasADi/IPOPT (small graphs, cross-check).
 
-The objective is the one :func:`estimation.posegraph.build_graph` gives gtsam
+The objective is the one :func:`calgraph.estimation.posegraph.build.build_graph` gives gtsam
 with ``weights="file"``: ``0.5 * sum_e r_e^T I_e r_e`` with
 ``r_e = Log(Z_ij^-1 T_i^-1 T_j)`` (Pose2/Pose3 Logmap, gtsam's tangent order),
 gauge fixed by holding the anchor pose (smallest or first fixed id) at its start.
@@ -15,10 +15,10 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from calgraph.datasets.posegraph_io import PoseGraph, pose_from_matrix, pose_matrix
 from calgraph.estimation.casadi_lie import perturbed_pose, pose3_log, solve_least_squares
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.posegraph import between_information_gtsam
+from calgraph.estimation.posegraph.build import between_information_gtsam
+from calgraph.estimation.posegraph.graph import PoseGraph, pose_from_matrix, pose_matrix
 
 __all__ = ["CasadiSolution", "solve_posegraph_casadi", "pose2_log"]
 

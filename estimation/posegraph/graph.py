@@ -1,0 +1,264 @@
+"""The pose-graph model: :class:`PoseGraph`, :class:`Edge` and the model-pose helpers (numpy only).
+
+A leaf module (numpy, :mod:`calgraph.estimation.errors` and :mod:`calgraph.estimation.geometry`
+only), so the file formats in :mod:`calgraph.datasets.posegraph_io` use it without importing gtsam.
+
+Model (:class:`PoseGraph`)
+--------------------------
+- ``dim`` 2 or 3.
+- ``poses``: vertex id (int, may be a gtsam Symbol key) -> pose of the vertex
+  in the world frame, ``T_world_i``. 2-D: ``(x, y, theta)`` (m, rad).
+  3-D: ``(x, y, z, qx, qy, qz, qw)`` (m, unit quaternion, g2o order); the
+  quaternion is kept as read, so a round trip is bit-exact
+  (:func:`pose_matrix` gives the 4x4 transform).
+- ``edges``: :class:`Edge` ``(i, j, measurement, information)`` with the
+  measurement ``T_i_j`` (pose of j in the frame of i) in the same
+  parametrisation as a pose, and the full symmetric information matrix in
+  g2o order: 2-D ``(x, y, theta)``, 3-D ``(x, y, z, rx, ry, rz)``
+  (translation first, rotation as a tangent vector, the convention of g2o,
+  gtsam and SE-Sync). ``kernel`` is an optional robust kernel
+  ``(name, parameter)``.
+- ``fixed``: ids held fixed (g2o ``FIX``).
+- ``unknown``: ``(line, tag)`` of every line with a tag the reader does not
+  read (reported, never silently dropped), ``comments``: comment lines.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import matrices_from_quat_xyzw, quat_xyzw_from_matrices
+
+__all__ = [
+    "Edge",
+    "PoseGraph",
+    "check_information",
+    "connected_components",
+    "odometry_edges",
+    "pose_from_matrix",
+    "pose_matrix",
+    "trajectory_positions",
+    "validate",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------- model
+
+
+@dataclass(frozen=True, slots=True)
+class Edge:
+    """A relative-pose measurement ``T_i_j`` (pose of vertex j in the frame of vertex i).
+
+    ``measurement``: (3,) ``(x, y, theta)`` or (7,) ``(x, y, z, qx, qy, qz, qw)``;
+    ``information``: (3, 3) or (6, 6) symmetric positive definite, g2o order
+    (translation first); ``kernel``: ``(name, parameter)`` or None;
+    ``line``: 1-based line in the source file (0 if built in memory).
+    """
+
+    i: int
+    j: int
+    measurement: FloatArray
+    information: FloatArray
+    kernel: tuple[str, float] | None = None
+    line: int = 0
+
+
+@dataclass
+class PoseGraph:
+    """A pose graph: vertex poses, relative-pose edges, fixed ids (see the module docstring)."""
+
+    dim: int
+    poses: dict[int, FloatArray] = field(default_factory=dict)
+    edges: list[Edge] = field(default_factory=list)
+    fixed: set[int] = field(default_factory=set)
+    unknown: list[tuple[int, str]] = field(default_factory=list)
+    comments: list[str] = field(default_factory=list)
+    source: str | None = None
+
+    @property
+    def has_vertices(self) -> bool:
+        return bool(self.poses)
+
+    def vertex_ids(self) -> list[int]:
+        """Every id that appears in a vertex or an edge, sorted."""
+        ids = set(self.poses)
+        for e in self.edges:
+            ids.add(e.i)
+            ids.add(e.j)
+        return sorted(ids)
+
+    def pose_matrix(self, vertex: int) -> FloatArray:
+        """``T_world_vertex`` as a (3, 3) (2-D) or (4, 4) (3-D) homogeneous matrix."""
+        return pose_matrix(self.poses[vertex])
+
+    def unknown_tags(self) -> dict[str, int]:
+        """Count of lines per unread tag."""
+        out: dict[str, int] = {}
+        for _, tag in self.unknown:
+            out[tag] = out.get(tag, 0) + 1
+        return out
+
+    def warn_unknown(self, stream=None) -> None:  # type: ignore[no-untyped-def]
+        """Print one warning line per unread tag (CLI level)."""
+        for tag, n in self.unknown_tags().items():
+            first = next(ln for ln, t in self.unknown if t == tag)
+            print(
+                f"warning: {self.source or 'pose graph'}: {n} line(s) with unread tag {tag!r} (first at line {first})",
+                file=stream or sys.stderr,
+            )
+
+    def add_edge(
+        self,
+        i: int,
+        j: int,
+        measurement: ArrayLike,
+        information: ArrayLike,
+        kernel: tuple[str, float] | None = None,
+    ) -> Edge:
+        """Append a validated edge built in memory; returns it.
+
+        ``measurement`` is ``T_i_j`` as a model pose ((3,) or (7,)) or a
+        homogeneous matrix ((3, 3) or (4, 4)); ``information`` in g2o order
+        (translation first).
+        """
+        m = np.array(measurement, dtype=float)
+        if m.ndim == 2:
+            m = pose_from_matrix(m)
+        m = m.reshape(-1)
+        if not np.all(np.isfinite(m)):
+            raise InputError("measurement has non-finite entries", field="edge")
+        info = np.array(information, dtype=float)
+        n = 3 if self.dim == 2 else 6
+        if m.shape != ((3,) if self.dim == 2 else (7,)):
+            raise InputError(f"measurement must have {3 if self.dim == 2 else 7} entries, got {m.shape}", field="edge")
+        if info.shape != (n, n):
+            raise InputError(f"information must be {n}x{n}, got {info.shape}", field="edge")
+        check_information(info[None], [0], None)
+        e = Edge(int(i), int(j), m, info, kernel)
+        self.edges.append(e)
+        return e
+
+
+def connected_components(ids: Sequence[int], edges: Iterable[tuple[int, int]]) -> list[list[int]]:
+    """Connected components of the graph (vertex ids and edge pairs), largest first, ids sorted."""
+    parent = {v: v for v in ids}
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b in edges:
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[ra] = rb
+    comps: dict[int, list[int]] = {}
+    for v in ids:
+        comps.setdefault(find(v), []).append(v)
+    return sorted((sorted(c) for c in comps.values()), key=lambda c: (-len(c), c[0]))
+
+
+# --------------------------------------------------------------------------- model poses
+
+
+def pose_matrix(pose: ArrayLike) -> FloatArray:
+    """Homogeneous matrix of a model pose: (3,) -> (3, 3) SE(2); (7,) -> (4, 4) SE(3)."""
+    p = np.asarray(pose, dtype=float)
+    if p.shape == (3,):
+        c, s = math.cos(p[2]), math.sin(p[2])
+        return np.array([[c, -s, p[0]], [s, c, p[1]], [0.0, 0.0, 1.0]])
+    if p.shape == (7,):
+        T = np.eye(4)
+        T[:3, :3] = matrices_from_quat_xyzw(p[3:])
+        T[:3, 3] = p[:3]
+        return T
+    raise InputError(f"a pose has 3 (x, y, theta) or 7 (x, y, z, qx, qy, qz, qw) entries, got shape {p.shape}")
+
+
+def pose_from_matrix(T: ArrayLike) -> FloatArray:
+    """Model pose from a (3, 3) SE(2) or (4, 4) SE(3) homogeneous matrix."""
+    T = np.asarray(T, dtype=float)
+    if T.shape == (3, 3):
+        return np.array([T[0, 2], T[1, 2], math.atan2(T[1, 0], T[0, 0])])
+    if T.shape == (4, 4):
+        return np.concatenate([T[:3, 3], quat_xyzw_from_matrices(T[:3, :3])])
+    raise InputError(f"expected a 3x3 or 4x4 homogeneous matrix, got shape {T.shape}")
+
+
+# --------------------------------------------------------------------------- checks and graph properties
+
+
+def check_information(info: FloatArray, line_numbers: Sequence[int], path: Path | None) -> None:
+    """Every (k, n, n) information matrix must be symmetric positive definite.
+
+    ``line_numbers`` (k,) are the 1-based source lines named in the :class:`InputError`
+    (0: built in memory), ``path`` the file (or None).
+    """
+    if len(info) == 0:
+        return
+    if not np.all(np.isfinite(info)):
+        k = int(np.argwhere(~np.isfinite(info).all(axis=(1, 2)))[0, 0])
+        raise InputError("information matrix has non-finite entries", path=path, line=line_numbers[k] or None)
+    eig_min = np.linalg.eigvalsh(info)[:, 0]
+    scale = np.abs(info).max(axis=(1, 2))
+    bad = eig_min <= 1e-12 * np.maximum(scale, 1e-300)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputError(
+            f"information matrix is not positive definite (smallest eigenvalue {eig_min[k]:.3g})",
+            path=path,
+            line=line_numbers[k] or None,
+        )
+
+
+def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = None) -> None:
+    """Check references and connectivity; :class:`InputError` naming the line or the components."""
+    if not g.edges:
+        raise InputError("pose graph has no edges", path=path)
+    if g.poses:
+        for e in g.edges:
+            for v in (e.i, e.j):
+                if v not in g.poses:
+                    raise InputError(
+                        f"edge refers to vertex {v}, which has no VERTEX line", path=path, line=e.line or None
+                    )
+    ids = g.vertex_ids()
+    for f in g.fixed:
+        if g.poses and f not in g.poses:
+            raise InputError(f"FIX refers to vertex {f}, which has no VERTEX line", path=path)
+    if check_connected:
+        comps = connected_components(ids, ((e.i, e.j) for e in g.edges))
+        if len(comps) > 1:
+
+            def show(c: list[int]) -> str:
+                return f"{len(c)} vertices [{', '.join(map(str, c[:5]))}{', ...' if len(c) > 5 else ''}]"
+
+            raise InputError(
+                f"pose graph is disconnected: {len(comps)} components: " + "; ".join(show(c) for c in comps[:5]),
+                path=path,
+            )
+
+
+def odometry_edges(graph: PoseGraph) -> NDArray[np.bool_]:
+    """(m,) True for edges between consecutive ids (odometry), False for loop closures."""
+    return np.array([abs(e.j - e.i) == 1 for e in graph.edges], dtype=bool)
+
+
+def trajectory_positions(graph: PoseGraph, poses: dict[int, FloatArray]) -> FloatArray:
+    """(n, 3) positions of the poses in id order (z = 0 in 2-D)."""
+    ids = sorted(poses)
+    P = np.stack([poses[v] for v in ids])
+    if graph.dim == 2:
+        return np.column_stack([P[:, :2], np.zeros(len(P))])
+    return P[:, :3].copy()

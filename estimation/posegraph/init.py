@@ -1,0 +1,213 @@
+"""Initial estimates of a pose graph: the file, odometry (spanning tree), chordal relaxation, Shonan averaging.
+
+:func:`initial_estimate` picks the method and falls back to odometry when gtsam throws;
+:func:`translations_given_rotations` is the linear least-squares translation step (SE-Sync weights).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from calgraph.estimation.errors import InputError, SolverError
+from calgraph.estimation.posegraph.build import (
+    PRIOR_SIGMA,
+    between_information_gtsam,
+    gtsam_pose,
+    gtsam_poses,
+    model_pose,
+    values_to_poses,
+)
+from calgraph.estimation.posegraph.certificate import sesync_weights
+from calgraph.estimation.posegraph.graph import PoseGraph, pose_from_matrix, pose_matrix
+
+__all__ = ["INITIALISATIONS", "initial_estimate", "translations_given_rotations"]
+
+FloatArray = NDArray[np.float64]
+INITIALISATIONS = ("file", "odometry", "chordal", "shonan")
+
+
+def _odometry_chain(graph: PoseGraph) -> dict[int, FloatArray]:
+    """Compose measurements along a spanning tree that prefers odometry edges (0-1 BFS).
+
+    The root (the first fixed id, else the smallest id) sits at its file pose
+    or at the identity. Composition uses gtsam's Pose2/Pose3 (exact group products).
+    """
+    d = graph.dim
+    adj: dict[int, list[tuple[int, int, bool]]] = {}
+    for k, e in enumerate(graph.edges):
+        odo = abs(e.j - e.i) == 1
+        adj.setdefault(e.i, []).append((k, e.j, odo))
+        adj.setdefault(e.j, []).append((k, e.i, odo))
+    ids = graph.vertex_ids()
+    root = min(graph.fixed) if graph.fixed else ids[0]
+    dist = {root: 0}
+    parent: dict[int, tuple[int, int]] = {}
+    dq: deque[int] = deque([root])
+    done: set[int] = set()
+    order: list[int] = []
+    while dq:
+        u = dq.popleft()
+        if u in done:
+            continue
+        done.add(u)
+        order.append(u)
+        for k, v, odo in adj.get(u, []):
+            nd = dist[u] + (0 if odo else 1)
+            if v not in done and nd < dist.get(v, 1 << 60):
+                dist[v] = nd
+                parent[v] = (k, u)
+                if odo:
+                    dq.appendleft(v)
+                else:
+                    dq.append(v)
+    if len(order) != len(ids):
+        missing = [v for v in ids if v not in done]
+        raise InputError(f"vertices {missing[:5]} are not connected to vertex {root}", path=graph.source)
+    Zs = gtsam_poses(d, np.stack([e.measurement for e in graph.edges]))
+    root_pose = (
+        graph.poses[root] if root in graph.poses else (np.zeros(3) if d == 2 else np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    )
+    T: dict[int, Any] = {root: gtsam_poses(d, root_pose[None])[0]}
+    for u in order[1:]:
+        k, p = parent[u]
+        Z = Zs[k]
+        T[u] = T[p].compose(Z) if graph.edges[k].i == p else T[p].compose(Z.inverse())
+    return {v: model_pose(d, T[v]) for v in ids}
+
+
+def _chordal(graph: PoseGraph) -> dict[int, FloatArray]:
+    """gtsam's chordal relaxation: ``InitializePose3`` (3-D) or LAGO (2-D); raises SolverError if gtsam throws."""
+    d = graph.dim
+    fg = gtsam.NonlinearFactorGraph()
+    for e in graph.edges:
+        info = between_information_gtsam(graph, e)
+        # LAGO accepts only diagonal noise models: keep the diagonal there
+        model = (
+            gtsam.noiseModel.Diagonal.Precisions(np.diag(info).copy())
+            if d == 2
+            else gtsam.noiseModel.Gaussian.Information(info)
+        )
+        Z = gtsam_pose(d, e.measurement)
+        fg.add((gtsam.BetweenFactorPose2 if d == 2 else gtsam.BetweenFactorPose3)(e.i, e.j, Z, model))
+    root = min(graph.fixed) if graph.fixed else min(graph.vertex_ids())
+    root_pose = graph.poses.get(root, np.zeros(3) if d == 2 else np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    prior = gtsam.noiseModel.Isotropic.Sigma(3 if d == 2 else 6, PRIOR_SIGMA)
+    fg.add((gtsam.PriorFactorPose2 if d == 2 else gtsam.PriorFactorPose3)(root, gtsam_pose(d, root_pose), prior))
+    try:
+        values = gtsam.lago.initialize(fg) if d == 2 else gtsam.InitializePose3.initialize(fg)
+    except RuntimeError as exc:
+        raise SolverError(f"chordal initialisation failed in gtsam: {str(exc).strip()[:200]}") from exc
+    return values_to_poses(d, values, graph.vertex_ids())
+
+
+def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArray]) -> dict[int, FloatArray]:
+    """Model poses from fixed rotations ((d, d) each) and the translations minimising
+    ``sum_e tau_e ||t_j - t_i - R_i t_ij||^2`` (linear least squares, SE-Sync weights; anchor at the origin
+    or at its file position).
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from calgraph.estimation.posegraph.certificate import rotations_translations
+
+    d = graph.dim
+    ids = graph.vertex_ids()
+    index = {v: k for k, v in enumerate(ids)}
+    n, m = len(ids), len(graph.edges)
+    tau, _ = sesync_weights(graph)
+    i = np.array([index[e.i] for e in graph.edges])
+    j = np.array([index[e.j] for e in graph.edges])
+    _, tij = rotations_translations(d, np.stack([e.measurement for e in graph.edges]))
+    R = np.stack([rotations[v] for v in ids])
+    rhs = np.einsum("mab,mb->ma", R[i], tij) * np.sqrt(tau)[:, None]  # (m, d)
+    w = np.sqrt(tau)
+    A = sp.csr_matrix((np.concatenate([w, -w]), (np.tile(np.arange(m), 2), np.concatenate([j, i]))), shape=(m, n))
+    root = min(graph.fixed) if graph.fixed else ids[0]
+    keep = np.array([k for k in range(n) if k != index[root]])
+    t_root = graph.poses[root][:d] if root in graph.poses else np.zeros(d)
+    Ar = A[:, keep]
+    b = rhs - np.asarray(A[:, [index[root]]].todense()) * t_root[None, :]
+    N = (Ar.T @ Ar).tocsc()
+    sol = spla.splu(N).solve(np.asarray(Ar.T @ b))
+    t = np.zeros((n, d))
+    t[keep] = sol
+    t[index[root]] = t_root
+    out = {}
+    for k, v in enumerate(ids):
+        M = np.eye(d + 1)
+        M[:d, :d] = R[k]
+        M[:d, d] = t[k]
+        out[v] = pose_from_matrix(M)
+    return out
+
+
+def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
+    """Shonan rotation averaging (Dellaert et al., ECCV 2020; certifiable) with SE-Sync rotation weights,
+    then the translations by linear least squares. Raises SolverError if gtsam throws.
+    """
+    d = graph.dim
+    _, kappa = sesync_weights(graph)
+    facs = []
+    for k, e in enumerate(graph.edges):
+        model = gtsam.noiseModel.Isotropic.Precision(3 if d == 2 else 6, 2.0 * kappa[k])
+        Z = gtsam_pose(d, e.measurement)
+        facs.append((gtsam.BetweenFactorPose2 if d == 2 else gtsam.BetweenFactorPose3)(e.i, e.j, Z, model))
+    try:
+        if d == 2:
+            sh: Any = gtsam.ShonanAveraging2(
+                facs, gtsam.ShonanAveragingParameters2(gtsam.LevenbergMarquardtParams.CeresDefaults())
+            )
+        else:
+            sh = gtsam.ShonanAveraging3(
+                facs, gtsam.ShonanAveragingParameters3(gtsam.LevenbergMarquardtParams.CeresDefaults())
+            )
+        rots, _ = sh.run(sh.initializeRandomly(), d, 10)
+    except (RuntimeError, ValueError) as exc:
+        raise SolverError(f"Shonan averaging failed in gtsam: {str(exc).strip()[:200]}") from exc
+    R = {}
+    for v in graph.vertex_ids():
+        if d == 2:
+            th = rots.atRot2(v).theta()
+            R[v] = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        else:
+            R[v] = rots.atRot3(v).matrix()
+    # remove the global-rotation gauge: the root keeps its file orientation (or the identity)
+    root = min(graph.fixed) if graph.fixed else graph.vertex_ids()[0]
+    R_root = pose_matrix(graph.poses[root])[:d, :d] if root in graph.poses else np.eye(d)
+    G = R_root @ R[root].T
+    return translations_given_rotations(graph, {v: G @ Rv for v, Rv in R.items()})
+
+
+def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, FloatArray], str]:
+    """Initial poses and the method actually used.
+
+    ``"file"``: the file's vertices (falls back to ``"odometry"`` when the
+    file has none); ``"odometry"``: composition along a spanning tree that
+    prefers odometry edges; ``"chordal"``: gtsam's chordal relaxation
+    (``InitializePose3`` in 3-D, LAGO in 2-D), falling back to odometry when
+    gtsam throws (it does on some real graphs); ``"shonan"``: certifiable
+    Shonan rotation averaging (gtsam ``ShonanAveraging2/3``) plus linear
+    least-squares translations (also with the odometry fallback).
+    """
+    if method not in INITIALISATIONS:
+        raise InputError(f"unknown initialisation {method!r}; expected one of {INITIALISATIONS}", field="--init")
+    if method == "file":
+        if graph.poses and all(v in graph.poses for v in graph.vertex_ids()):
+            return {v: graph.poses[v] for v in graph.vertex_ids()}, "file"
+        return _odometry_chain(graph), "odometry (file has no vertices)"
+    if method == "chordal":
+        try:
+            return _chordal(graph), "chordal"
+        except SolverError as exc:
+            return _odometry_chain(graph), f"odometry (chordal failed: {exc})"
+    if method == "shonan":
+        try:
+            return _shonan(graph), "shonan"
+        except SolverError as exc:
+            return _odometry_chain(graph), f"odometry (shonan failed: {exc})"
+    return _odometry_chain(graph), "odometry"
