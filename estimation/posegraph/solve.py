@@ -196,7 +196,7 @@ def solve_posegraph(
         "lm", "gn", "dogleg" (batch, via :func:`calgraph.estimation.solve.optimize`) or
         "isam2" (incremental, vertices streamed in id order).
     init
-        "file", "odometry" or "chordal" (:func:`initial_estimate`); ignored if
+        "file", "odometry", "chordal" or "shonan" (:func:`initial_estimate`); ignored if
         ``initial`` is given.
     weights
         "file" (the files' full information) or "sesync" (SE-Sync's isotropic
