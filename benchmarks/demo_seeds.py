@@ -1,6 +1,6 @@
 """The end-to-end demo over several seeds: each stage's error against the simulated truth.
 
-Run: python benchmarks/demo_seeds.py [--seeds 8] [--small]
+Run: python -m benchmarks.demo_seeds [--seeds 8] [--small]
 Prints one markdown row per seed (a failed stage prints its error and the row stops there).
 """
 
@@ -10,9 +10,9 @@ import argparse
 import time
 from dataclasses import replace
 
-from calgraph.datasets.demo_world import DemoConfig  # noqa: E402
-from calgraph.estimation.demo import run_demo  # noqa: E402
-from calgraph.estimation.errors import CalgraphError  # noqa: E402
+from calgraph.datasets.demo_world import DemoConfig
+from calgraph.estimation.demo import run_demo
+from calgraph.estimation.errors import CalgraphError
 
 
 def main() -> None:

@@ -6,6 +6,7 @@
 """
 
 from calgraph.datasets import cluster_synth as _cluster_synth  # noqa: F401  (registers its datasets)
+from calgraph.datasets import demo_world as _demo_world  # noqa: F401  (registers its datasets)
 from calgraph.datasets import flow_synth as _flow_synth  # noqa: F401  (registers its datasets)
 from calgraph.datasets import gtsam_data as _gtsam_data  # noqa: F401  (registers its datasets)
 from calgraph.datasets import handeye_arm as _handeye_arm  # noqa: F401  (registers its datasets)

@@ -1,7 +1,8 @@
 """The end-to-end demo as a short composition of the public API.
 
 Each stage is a function from the previous stages' results to its own, and
-writes what it did into the shared state (so the Rerun sink records it).
+writes what it did into the shared state through the writers of
+:mod:`calgraph.estimation.state.layout` (so the Rerun sink records it).
 Nothing here is special-purpose maths: every stage calls the library
 function a user would call. :func:`run_demo` strings them together; copy it
 to build your own pipeline.
@@ -38,16 +39,19 @@ from calgraph.estimation.geometry import (
 )
 from calgraph.estimation.handeye import HandEyeResult, calibrate
 from calgraph.estimation.handeye_casadi import casadi_handeye
-from calgraph.estimation.job_cluster import log_clusters
-from calgraph.estimation.job_handeye import log_handeye
-from calgraph.estimation.job_mapmerge import log_mapmerge
-from calgraph.estimation.job_plan import log_plan
-from calgraph.estimation.job_posegraph import log_posegraph
-from calgraph.estimation.job_range import log_range
 from calgraph.estimation.mapmerge import MatchConfig, MergeResult, merge_maps
 from calgraph.estimation.metrics import ate
 from calgraph.estimation.posegraph import PoseGraphSolution, solve_posegraph
-from calgraph.estimation.state import SharedState
+from calgraph.estimation.state.layout import (
+    log_clusters,
+    log_handeye,
+    log_mapmerge,
+    log_plan,
+    log_posegraph,
+    log_range,
+    log_world,
+)
+from calgraph.estimation.state.store import SharedState
 from calgraph.perception.flow_range import range_from_flow, range_to_points
 from calgraph.perception.mountain import MountainClustering
 from calgraph.perception.pointcloud import fit_sphere, voxel_downsample
@@ -67,7 +71,6 @@ __all__ = [
     "posegraph_stage",
     "planning_stage",
     "run_demo",
-    "log_world",
     "map_in_world",
     "optimised_poses",
     "summary_markdown",
@@ -539,23 +542,6 @@ def map_in_world(merge: MergeResult, posegraph: PoseGraphSolution) -> FloatArray
     """
     T_world_a = planar_pose_matrix(posegraph.poses[0])
     return merge.merged.points @ T_world_a[:3, :3].T + T_world_a[:3, 3]
-
-
-def log_world(state: SharedState, result: DemoResult) -> None:
-    """The 3-D world view: true objects, the base's true, odometry and optimised paths, the merged map."""
-    world = result.world
-    state.set_time(step=0)
-    state.points("world/objects_true", world.objects_center_m, radii_m=world.object_radius_m)
-    odom = odometry_poses(world)
-    lift = np.zeros((len(odom), 1))
-    state.strips("world/base/true", [np.c_[world.base_true[:, :2], lift]], radius_m=0.01)
-    state.strips("world/base/odometry", [np.c_[odom[:, :2], lift]], radius_m=0.01)
-    opt = optimised_poses(result.posegraph, len(odom))
-    state.strips("world/base/optimised", [np.c_[opt[:, :2], lift]], radius_m=0.01)
-    state.points("world/map/merged", map_in_world(result.merge, result.posegraph), radii_m=0.05)
-    for k, p in enumerate(opt):
-        state.set_time(step=k)
-        state.pose("world/base", planar_pose_matrix(p), axis_length_m=0.3)
 
 
 def summary_markdown(reports: list[StageReport]) -> str:

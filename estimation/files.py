@@ -1,6 +1,6 @@
 """Writing files so that an interrupted run never leaves a half-written one.
 
-Every output calgraph writes (recordings aside, which :mod:`estimation.recording` renames
+Every output calgraph writes (recordings aside, which :mod:`calgraph.estimation.state.rerun_sink` renames
 itself) goes through :func:`write_atomic`: the data go to a temporary file in the target's
 directory, are flushed to disk, and the temporary file is renamed over the target in one
 step. This module imports nothing from the project but the errors, so every package may use it.

@@ -16,7 +16,7 @@ Pure maths (no state, no Rerun). The one-call API::
     from calgraph.planning import load_problem, problem_from_dict  # the JSON format (planning/problem.py)
 
 For many queries on one map build the index once: ``omap = obstacle_map(prob)``,
-then ``VStarPlanner(omap).plan(start, goal)``. Recording: ``estimation.job_plan.log_plan``.
+then ``VStarPlanner(omap).plan(start, goal)``. Recording: ``calgraph.estimation.state.layout.log_plan``.
 """
 
 from calgraph.planning.estar import plan_moving

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +13,12 @@ import pytest
 
 from calgraph.datasets.registry import shared_dir
 from calgraph.estimation.cli import main
+
+# Test helper modules shared by test folders (handeye_sim, imported as a top-level module by the hand/eye
+# tests in tests/estimation/ and tests/estimation/jobs/).
+_HELPERS = str(Path(__file__).resolve().parent / "estimation")
+if _HELPERS not in sys.path:
+    sys.path.insert(0, _HELPERS)
 
 
 @dataclass

@@ -155,7 +155,7 @@ def test_cli_killed_part_way_then_resume_completes(tmp_path: Path, cli: Any) -> 
     out = tmp_path / "mc.jsonl"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "estimation", "batch", "mc.json", "--quiet"],
+        [sys.executable, "-m", "calgraph", "batch", "mc.json", "--quiet"],
         cwd=tmp_path,
         env=env,
         stdout=subprocess.DEVNULL,

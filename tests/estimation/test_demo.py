@@ -6,8 +6,8 @@ import pytest
 
 from calgraph.datasets.demo_world import DemoConfig
 from calgraph.estimation.demo import run_demo
-from calgraph.estimation.recording import open_recording, read_entity_rows
 from calgraph.estimation.state import SharedState
+from calgraph.estimation.state.rerun_sink import open_recording, read_entity_rows
 
 
 @pytest.fixture(scope="module")

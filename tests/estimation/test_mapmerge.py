@@ -11,7 +11,7 @@ from calgraph.estimation import mapmerge as mm
 from calgraph.estimation.alignment import umeyama
 from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import pose_error
-from calgraph.estimation.recording import read_entity_rows
+from calgraph.estimation.state.rerun_sink import read_entity_rows
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ import pytest
 
 from calgraph.datasets.gtsam_data import posegraph_file
 from calgraph.datasets.posegraph_io import read_g2o
-from calgraph.estimation.recording import read_entity_rows
+from calgraph.estimation.state.rerun_sink import read_entity_rows
 
 
 def test_default_run_json_has_the_documented_keys_and_gtsam_cost(cli):

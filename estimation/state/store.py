@@ -3,8 +3,8 @@
 Planning, clustering, range estimation and the estimators produce results;
 the job layer writes them here as typed records. The state keeps every write
 (nothing is overwritten: ``history`` is append-only, ``latest`` indexes it)
-and notifies its sinks, e.g. the Rerun sink in :mod:`estimation.recording`.
-Writers never see Rerun.
+and notifies its sinks, e.g. the Rerun sink in :mod:`calgraph.estimation.state.rerun_sink`.
+Writers never see Rerun; they live in :mod:`calgraph.estimation.state.layout`.
 
 Each record names an entity path under one of the documented roots
 (see :data:`ROOTS`). A write is stamped with the state's clock: a ``step``

@@ -11,7 +11,7 @@ from handeye_sim import make_session
 from calgraph.datasets.handeye_json import save_handeye_json
 from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.geometry import invert_transform, so3_exp, transform_from_rt
-from calgraph.estimation.recording import read_entity_rows
+from calgraph.estimation.state.rerun_sink import read_entity_rows
 
 
 def test_default_synthetic_run_json(cli, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calgraph.estimation.recording import read_entity_rows
 from calgraph.estimation.state import SharedState
+from calgraph.estimation.state.rerun_sink import read_entity_rows
 from calgraph.planning.estar import plan_moving
 from calgraph.planning.problem import load_problem, problem_from_dict
 from calgraph.planning.verify import moving_path_collisions
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "datasets" / "examples"
+EXAMPLES = Path(__file__).resolve().parents[3] / "datasets" / "examples"
 
 
 def test_static_example_all_algorithms_agree(cli):
@@ -97,7 +97,7 @@ def test_unreachable_goal_is_reported_not_raised(cli, tmp_path):
 
 
 def test_log_plan_writes_into_a_shared_state():
-    from calgraph.estimation.job_plan import log_plan
+    from calgraph.estimation.state.layout import log_plan
 
     prob = problem_from_dict(json.loads((EXAMPLES / "plan_moving.json").read_text()))
     res = plan_moving(prob)

@@ -9,9 +9,9 @@ import pytest
 
 from calgraph.datasets.cluster_synth import EXAMPLES_DIR, load_points_csv, make_blobs
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.job_cluster import log_clusters
-from calgraph.estimation.recording import read_entity_rows
 from calgraph.estimation.state import Image, SharedState
+from calgraph.estimation.state.layout import log_clusters
+from calgraph.estimation.state.rerun_sink import read_entity_rows
 from calgraph.perception.mountain import MountainClustering
 
 

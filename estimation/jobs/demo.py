@@ -1,49 +1,50 @@
-"""``calgraph demo``: the end-to-end run on the embedded, seeded, synthetic demo world.
+"""The end-to-end run on the embedded, seeded, synthetic demo world: the ``calgraph demo`` job.
 
-The pipeline itself is :func:`estimation.demo.run_demo`; this module only parses options,
-shows progress, and prints the stage table.
+The pipeline itself is :func:`calgraph.estimation.demo.run_demo`; this module picks the world,
+shows progress, and returns the stage table (and draws the optional top-down picture).
 """
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 from typing import Any
 
 from calgraph.datasets.demo_world import DemoConfig
-from calgraph.estimation.cli import JobContext
 from calgraph.estimation.demo import DemoResult, map_in_world, odometry_poses, optimised_poses, run_demo
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import write_atomic
-from calgraph.estimation.recording import View
+from calgraph.estimation.jobs import _check
+from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
+from calgraph.estimation.state.store import SharedState
 
-HELP = "end-to-end demo: hand/eye, range from flow, clustering, map merge, pose graph, planning (seeded, synthetic)"
-GRID = True
-VIEWS = [
-    View("3d", "world", "3-D world"),
-    View("3d", "calibration", "hand/eye stations"),
-    View("2d", "perception/range/A/camera", "range image (area A)"),
-    View("2d", "perception/cluster/A/mountain", "mountain function (area A)"),
-    View("2d", "planning", "plans"),
-    View("3d", "mapmerge", "map integration"),
-    View("series", "posegraph", "pose-graph cost"),
-    View("text", "summary", "summary"),
-]
+__all__ = ["demo", "plot_demo"]
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--small", action="store_true", help="a reduced world (fewer arm stations, shorter detour)")
-    p.add_argument("--plot", metavar="FILE.png", help="also save a top-down picture of the run (matplotlib)")
+def demo(
+    *,
+    small: bool = False,
+    plot: str | None = None,
+    seed: int = 0,
+    state: SharedState | None = None,
+    log: LogFn | None = None,
+    progress: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """Run every stage of the demo (``small``: a reduced world) into ``state``; returns the stage table.
 
-
-def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
-    cfg = DemoConfig.small(args.seed) if args.small else replace(DemoConfig(), seed=args.seed)
-    ctx.log(f"calgraph demo: seed {cfg.seed}, {'small' if args.small else 'full'} world")
-    if args.plot and not args.plot.endswith(".png"):
-        raise InputError(f"plot file must end in .png, got {args.plot!r}", field="--plot")
+    ``plot`` (a ``.png`` path) also saves a top-down picture of the run. The result has ``stages``
+    (per stage: key_result, error, time_s and its metrics) and ``table`` (rows of the summary).
+    """
+    _check.flag(small, "--small")
+    _check.text(plot, "--plot", optional=True)
+    seed = _check.integer(seed, "--seed")
+    ctx = RunContext.make(seed, state, log, progress)
+    cfg = DemoConfig.small(seed) if small else replace(DemoConfig(), seed=seed)
+    ctx.log(f"calgraph demo: seed {cfg.seed}, {'small' if small else 'full'} world")
+    if plot and not plot.endswith(".png"):
+        raise InputError(f"plot file must end in .png, got {plot!r}", field="--plot")
     result = run_demo(cfg, ctx.state, progress=lambda it: ctx.progress(it, desc="views"))
-    if args.plot:
-        plot_demo(result, args.plot)
+    if plot:
+        plot_demo(result, plot)
     stages = {
         r.stage.replace("/", "_").replace(" ", "_"): {
             "key_result": r.key_result,
@@ -57,8 +58,8 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
         "stages": stages,
         "table": [[r.stage, r.key_result, r.error, round(r.time_s, 2)] for r in result.reports],
     }
-    if args.plot:
-        out["plot"] = args.plot
+    if plot:
+        out["plot"] = plot
     return out
 
 
@@ -100,15 +101,3 @@ def plot_demo(result: DemoResult, path: str) -> None:
     fig.savefig(buf, format="png", bbox_inches="tight")
     plt.close(fig)
     write_atomic(path, buf.getvalue(), field="--plot")
-
-
-def format_human(result: dict[str, Any]) -> str:
-    rows = [["stage", "key result", "error vs simulated truth", "time"]]
-    rows += [[s, k, e, f"{t:.1f} s"] for s, k, e, t in result["table"]]
-    widths = [max(len(r[i]) for r in rows) for i in range(4)]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    lines.append(
-        f"recording: {result.get('recording', '(viewer)')}   (open it with: rerun {result.get('recording', '')})"
-    )
-    return "\n".join(lines)

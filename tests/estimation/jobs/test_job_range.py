@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from calgraph.datasets.flow_synth import make_sequence
-from calgraph.estimation.recording import read_entity_rows
+from calgraph.estimation.state.rerun_sink import read_entity_rows
 
 
 @pytest.fixture(scope="module")

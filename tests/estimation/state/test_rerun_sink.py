@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.recording import View, make_blueprint, open_recording, read_entity_rows
 from calgraph.estimation.state import SharedState
+from calgraph.estimation.state.rerun_sink import View, make_blueprint, open_recording, read_entity_rows
 
 
 def test_recording_round_trips_through_rerun_reader(tmp_path):

@@ -1,14 +1,9 @@
 """The Rerun sink: every write into the shared state becomes a Rerun log call.
 
-Entity tree (the first path component is one of :data:`estimation.state.ROOTS`):
-
-- ``world/...``        3-D scene: robot, camera and target frames, maps, point clouds
-- ``calibration/...``  hand/eye stations, estimated transforms, residual series
-- ``posegraph/...``    initial and optimised trajectories, loop closures, cost series
-- ``mapmerge/...``     the two maps, view fields, matches, the merged map
-- ``planning/...``     obstacles, explored edges and paths (2-D, x/y in metres)
-- ``perception/...``   images, range images, mountain functions, cluster centres
-- ``summary``          text summary of the run
+The entity tree (entity paths, colours, blueprint views) is documented in
+:mod:`calgraph.estimation.state.layout`, whose writers fill the state this sink observes.
+:func:`make_blueprint` turns the layout's :class:`~calgraph.estimation.state.layout.View` lists into a
+Rerun blueprint.
 
 Timelines: ``step`` (sequence: station, iteration or frame index) on every
 write, and ``time`` (duration, simulated seconds) where the writer set one.
@@ -23,7 +18,6 @@ from __future__ import annotations
 import os
 import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +27,8 @@ import rerun.blueprint as rrb
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import quat_wxyz_from_matrix
-from calgraph.estimation.state import (
+from calgraph.estimation.state.layout import View
+from calgraph.estimation.state.store import (
     Calibration,
     Camera,
     Covariances,
@@ -48,15 +43,6 @@ from calgraph.estimation.state import (
 )
 
 __all__ = ["RerunSink", "View", "make_blueprint", "open_recording", "read_entity_rows"]
-
-
-@dataclass(frozen=True)
-class View:
-    """One view of the blueprint: ``kind`` in {"3d", "2d", "series", "text"} rooted at ``origin``."""
-
-    kind: str
-    origin: str
-    name: str | None = None
 
 
 def make_blueprint(views: Sequence[View], *, grid: bool = False) -> rrb.Blueprint:
@@ -96,7 +82,7 @@ def _covariance_ellipsoid(cov3: np.ndarray, n_sigma: float) -> tuple[np.ndarray,
 
 
 class RerunSink:
-    """Logs every :class:`~estimation.state.Write` to a Rerun recording stream.
+    """Logs every :class:`~calgraph.estimation.state.store.Write` to a Rerun recording stream.
 
     Use :func:`open_recording` to make one that writes a file, spawns a viewer
     or serves the web viewer.

@@ -1,12 +1,11 @@
-"""``calgraph datasets``: list the registered datasets."""
+"""``calgraph datasets``: list the registered datasets (:func:`calgraph.estimation.jobs.datasets.datasets`)."""
 
 from __future__ import annotations
 
 import argparse
 from typing import Any
 
-from calgraph import datasets
-from calgraph.estimation.cli import JobContext
+from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "list the registered datasets (real files located at run time, and seeded generators)"
 RECORDS = False
@@ -18,20 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
-    items = datasets.list_datasets(args.kind)
-    rows = [
-        {
-            "name": d.name,
-            "kind": d.kind,
-            "available": d.available,
-            "size": d.size if d.available else "",
-            "description": d.description,
-            "units_frames": d.units_frames,
-            "source": d.source,
-        }
-        for d in items
-    ]
-    return {"datasets": rows}
+    return call_job("datasets", args, ctx)
 
 
 def format_human(result: dict[str, Any]) -> str:

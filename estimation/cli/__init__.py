@@ -1,15 +1,15 @@
-"""The ``calgraph`` command line: one subcommand per job, thin over the library.
+"""The ``calgraph`` command line: one thin module per subcommand over :mod:`calgraph.estimation.jobs`.
 
-Each job lives in its own module (``estimation/job_<name>.py``) that defines
+Each subcommand's module (``estimation/cli/<name>.py``) defines
 
 - ``HELP``: one line for ``calgraph --help``;
-- ``add_arguments(parser)``: the job's own options;
-- ``run(args, ctx) -> dict``: does the work, writes into ``ctx.state``,
-  returns the JSON-able result;
-- optionally ``VIEWS`` (a list of :class:`~estimation.recording.View`) for the
-  recording's blueprint, ``RECORDS = False`` for jobs that write no recording,
-  and ``format_human(result) -> str``.
+- ``add_arguments(parser)``: the job's own options (it imports what its choices need, so that
+  ``calgraph --help`` imports no estimator);
+- ``run(args, ctx) -> dict``: calls the job's library function (:data:`calgraph.estimation.jobs.JOBS`)
+  with ``vars(args)`` and returns its result;
+- optionally ``RECORDS = False`` for jobs that write no recording, and ``format_human(result) -> str``.
 
+The recording's blueprint comes from :data:`calgraph.estimation.state.layout.VIEWS`.
 Common options on every job: ``--seed``, ``--out``, ``--spawn``, ``--serve``,
 ``--json``, ``--quiet``. Exit codes: 0 success, 2 bad input, 3 degenerate or
 unobservable problem, 4 solver failure.
@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import json
 import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, NoReturn, TypeVar
 
@@ -31,22 +31,23 @@ import numpy as np
 
 from calgraph.estimation.errors import CalgraphError
 from calgraph.estimation.files import to_jsonable
-from calgraph.estimation.state import SharedState
+from calgraph.estimation.jobs.context import RunContext
+from calgraph.estimation.state.store import SharedState
 
-__all__ = ["main", "JobContext", "COMMANDS"]
+__all__ = ["main", "build_parser", "run_cli", "call_job", "JobContext", "COMMANDS"]
 
 #: subcommand -> module defining it. Order is the order in ``--help``.
 COMMANDS: dict[str, str] = {
-    "demo": "calgraph.estimation.job_demo",
-    "datasets": "calgraph.estimation.job_datasets",
-    "range": "calgraph.estimation.job_range",
-    "cluster": "calgraph.estimation.job_cluster",
-    "handeye": "calgraph.estimation.job_handeye",
-    "posegraph": "calgraph.estimation.job_posegraph",
-    "plan": "calgraph.estimation.job_plan",
-    "batch": "calgraph.estimation.job_batch",
-    "batch-summary": "calgraph.estimation.job_batch_summary",
-    "mapmerge": "calgraph.estimation.job_mapmerge",
+    "demo": "calgraph.estimation.cli.demo",
+    "datasets": "calgraph.estimation.cli.datasets",
+    "range": "calgraph.estimation.cli.range",
+    "cluster": "calgraph.estimation.cli.cluster",
+    "handeye": "calgraph.estimation.cli.handeye",
+    "posegraph": "calgraph.estimation.cli.posegraph",
+    "plan": "calgraph.estimation.cli.plan",
+    "batch": "calgraph.estimation.cli.batch",
+    "batch-summary": "calgraph.estimation.cli.batch_summary",
+    "mapmerge": "calgraph.estimation.cli.mapmerge",
 }
 
 T = TypeVar("T")
@@ -59,37 +60,50 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-@dataclass
-class JobContext:
-    """What a job gets besides its arguments: the shared state, the seed, and output helpers."""
+#: what a subcommand's ``run`` gets besides its arguments (the jobs' run context)
+JobContext = RunContext
 
-    state: SharedState
-    seed: int
-    quiet: bool
-    json_mode: bool
 
-    def rng(self, stream: int = 0) -> np.random.Generator:
-        """A generator from the run's seed (``stream`` separates independent uses)."""
-        return np.random.default_rng([self.seed, stream])
+def _log_stderr(message: str) -> None:
+    """Human output, to stderr (never stdout, so ``--json`` stays clean)."""
+    print(message, file=sys.stderr, flush=True)
 
-    def log(self, message: str) -> None:
-        """Human output, to stderr (never stdout, so ``--json`` stays clean)."""
-        if not self.quiet:
-            print(message, file=sys.stderr, flush=True)
 
-    def progress(self, iterable: Iterable[T], *, total: int | None = None, desc: str = "") -> Iterator[T]:
-        """A tqdm progress bar on stderr, off with ``--quiet``."""
-        from tqdm import tqdm
+def _progress_stderr(iterable: Iterable[T], *, total: int | None = None, desc: str = "") -> Iterator[T]:
+    """A tqdm progress bar on stderr."""
+    from tqdm import tqdm
 
-        yield from tqdm(iterable, total=total, desc=desc, disable=self.quiet, file=sys.stderr, leave=False)
+    yield from tqdm(iterable, total=total, desc=desc, disable=False, file=sys.stderr, leave=False)
+
+
+def call_job(name: str, args: argparse.Namespace, ctx: RunContext, **extra: Any) -> dict[str, Any]:
+    """Call subcommand ``name``'s library function with the parsed options it takes (``vars(args)``)."""
+    from calgraph.estimation.jobs import job_function
+
+    fn = job_function(name)
+    params = inspect.signature(fn).parameters
+    own = {k: v for k, v in vars(args).items() if k in params and k not in ("state", "log", "progress")}
+    return fn(**own, state=ctx.state, log=ctx.log_fn, progress=ctx.progress_fn, **extra)
 
 
 def _load(name: str) -> ModuleType:
     return importlib.import_module(COMMANDS[name])
 
 
-def build_parser(modules: dict[str, ModuleType] | None = None) -> argparse.ArgumentParser:
-    """The full parser; ``modules`` maps subcommand to job module (all of :data:`COMMANDS` if None)."""
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand of a command line: its first token that is not an option (no top-level option takes a value)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(
+    modules: dict[str, ModuleType] | None = None, *, command: str | None = None
+) -> argparse.ArgumentParser:
+    """The full parser; ``modules`` maps subcommand to CLI module (all of :data:`COMMANDS` if None).
+
+    With ``command`` (a name, or "" for none), only that subcommand gets its own options (the others
+    are listed by name and help), so that ``calgraph --help`` and every subcommand import only what
+    they use.
+    """
     modules = modules or {name: _load(name) for name in COMMANDS}
     parser = _Parser(
         prog="calgraph",
@@ -102,7 +116,8 @@ def build_parser(modules: dict[str, ModuleType] | None = None) -> argparse.Argum
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, mod in modules.items():
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
-        mod.add_arguments(p)
+        if command is None or name == command:
+            mod.add_arguments(p)
         common = p.add_argument_group("common options")
         common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
         if getattr(mod, "RECORDS", True):
@@ -118,27 +133,33 @@ def build_parser(modules: dict[str, ModuleType] | None = None) -> argparse.Argum
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
+    parser = build_parser(command=_command_in(argv) or "")
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
     mod = _load(args.command)
     quiet = bool(args.quiet)
-    ctx = JobContext(state=SharedState(), seed=int(args.seed), quiet=quiet, json_mode=bool(args.json))
+    ctx = RunContext(
+        state=SharedState(),
+        seed=int(args.seed),
+        log_fn=None if quiet else _log_stderr,
+        progress_fn=None if quiet else _progress_stderr,
+    )
     sink = None
     t0 = time.perf_counter()
     try:
         if getattr(mod, "RECORDS", True):
-            from calgraph.estimation.recording import make_blueprint, open_recording
+            from calgraph.estimation.state.layout import GRID, VIEWS
+            from calgraph.estimation.state.rerun_sink import make_blueprint, open_recording
 
-            views = getattr(mod, "VIEWS", None)
+            views = VIEWS.get(args.command)
             sink = open_recording(
                 args.command,
                 out=args.out,
                 spawn=args.spawn,
                 serve=args.serve,
-                blueprint=make_blueprint(views, grid=getattr(mod, "GRID", False)) if views else None,
+                blueprint=make_blueprint(views, grid=args.command in GRID) if views else None,
                 recording_id=f"calgraph-{args.command}-seed{args.seed}",
             )
             ctx.state.add_sink(sink)
@@ -174,7 +195,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _serve_until_interrupted(ctx: JobContext) -> None:
+def _serve_until_interrupted(ctx: RunContext) -> None:
     """Keep the web viewer (http://127.0.0.1:9090) and its data server up until Ctrl-C."""
     print("serving the web viewer at http://127.0.0.1:9090 (Ctrl-C to stop)", file=sys.stderr, flush=True)
     try:

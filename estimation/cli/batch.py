@@ -1,0 +1,51 @@
+"""``calgraph batch SPEC``: parse, call :func:`calgraph.estimation.jobs.batch.batch`, print the report."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from calgraph.estimation.cli import JobContext, call_job
+
+HELP = "run a sweep spec (YAML/JSON) as independent tasks, in-process, in local processes or on Dask"
+RECORDS = False
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from calgraph.estimation.batch import EXECUTORS
+
+    p.add_argument("spec", metavar="SPEC.yaml|json", help="the sweep: job, params, axes, seeds, repetitions")
+    p.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        help="where tasks run (default: inprocess; processes with --workers > 1; dask with --scheduler)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes (default 1; 2 if --executor processes or dask is given without it)",
+    )
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use this existing Dask cluster")
+    p.add_argument("--threads", action="store_true", help="dask LocalCluster workers as threads, not processes")
+    p.add_argument("--results", metavar="OUT.jsonl", help="results file (default: SPEC's name with .jsonl)")
+    p.add_argument("--resume", action="store_true", help="skip the tasks already in the results file")
+    p.add_argument("--summary", action="store_true", help="also print the median/p90 table of the results")
+
+
+def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
+    return call_job("batch", args, ctx)
+
+
+def format_human(result: dict[str, Any]) -> str:
+    lines = [
+        f"batch {result['job']}: {result['tasks']} task(s), ran {result['ran']}, skipped {result['skipped']} "
+        f"(already done), failed {result['failed']}; {result['sweep_time_s']:.2f} s on {result['executor']} "
+        f"x{result['workers']}",
+        f"results: {result['results']}",
+    ]
+    for e in result["errors"]:
+        lines.append(f"  {e['count']} x {e['error']}")
+    if "summary_markdown" in result:
+        lines += ["", result["summary_markdown"]]
+    return "\n".join(lines)

@@ -1,0 +1,93 @@
+"""``calgraph handeye``: parse, call :func:`calgraph.estimation.jobs.handeye.handeye`, print."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from calgraph.estimation.cli import JobContext, call_job
+
+HELP = "hand/eye calibration: one-stage factor graph with observability check, covariance and residuals"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS
+
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--input", metavar="FILE.json", help="session in calgraph's hand/eye JSON format")
+    src.add_argument(
+        "--dataset", default=None, help="registered hand/eye dataset (default handeye_synth; see `calgraph datasets`)"
+    )
+    p.add_argument("--stations", type=int, default=None, help="number of stations for synthetic datasets")
+    p.add_argument("--method", default="graph", choices=METHODS, help="estimator (default graph: one-stage)")
+    p.add_argument(
+        "--residual",
+        default=None,
+        choices=RESIDUALS,
+        help="graph residual (default: pose if camera poses are given, else position, else reprojection)",
+    )
+    p.add_argument("--robust", default=None, choices=ROBUST_KERNELS, help="robust kernel on each station")
+    p.add_argument("--robust-k", type=float, default=None, help="kernel threshold in sigmas")
+    p.add_argument(
+        "--no-eiv", action="store_true", help="fix the hand poses (no errors in variables; underestimates sigma)"
+    )
+    p.add_argument(
+        "--estimate-sigmas",
+        action="store_true",
+        help="rescale the rotation and translation sigmas to the data (variance components) before solving",
+    )
+    p.add_argument("--init", default="axyb", choices=sorted(LINEAR_METHODS), help="closed form for the start")
+    p.add_argument(
+        "--cross-check", action="store_true", help="re-solve the same cost with CasADi and print the difference"
+    )
+
+
+def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
+    return call_job("handeye", args, ctx)
+
+
+def format_human(result: dict[str, Any]) -> str:
+    fr = result["frames"]
+    lines = [
+        f"hand/eye calibration: {result['setup']}, {result['n_stations']} stations, "
+        f"{result['method']} / {result['residual']}",
+        f"X = {fr['X']}:",
+        np.array2string(np.asarray(result["X"]), precision=6, suppress_small=True),
+        f"Y = {fr['Y']}:",
+        np.array2string(np.asarray(result["Y"]), precision=6, suppress_small=True),
+    ]
+    if result.get("sigma_rot_deg") is not None:
+        lines.append(
+            "1-sigma X: rot "
+            + ", ".join(f"{v:.4f}" for v in result["sigma_rot_deg"])
+            + " deg; trans "
+            + ", ".join(f"{1e3 * v:.3f}" for v in result["sigma_trans_m"])
+            + " mm (about/along X's own axes)"
+        )
+    lines.append(f"iterations {result['iterations']}, final cost {result['final_cost']:.6g}")
+    obs = result.get("observability")
+    if obs:
+        lines.append(f"observability: rank {obs['rank']}/{obs['n_params']}, condition {obs['condition_number']:.3g}")
+        for w in obs["weak"]:
+            lines.append(f"  weakly observable: {w}")
+    res = result["station_residuals"]
+    if res:
+        keys = list(res[0])
+        lines.append("station  " + "  ".join(f"{k:>10}" for k in keys))
+        worst = int(np.argmax([r["chi2"] for r in res]))
+        for i, r in enumerate(res):
+            mark = "  <- largest chi2" if i == worst else ""
+            lines.append(f"{i:>7}  " + "  ".join(f"{r[k]:>10.4f}" for k in keys) + mark)
+    if "error_X" in result:
+        e = result["error_X"]
+        lines.append(f"error vs truth: {e['rot_deg']:.4f} deg, {e['trans_mm']:.3f} mm")
+    if "cross_check" in result:
+        c = result["cross_check"]
+        lines.append(
+            f"CasADi cross-check: |dX| {c['rot_diff_deg']:.2e} deg, {1e3 * c['trans_diff_m']:.2e} mm; "
+            f"cost difference {c['cost_diff']:.2e}"
+        )
+    lines.append(f"recording: {result.get('recording', '(viewer)')}")
+    return "\n".join(lines)

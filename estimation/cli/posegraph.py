@@ -1,0 +1,77 @@
+"""``calgraph posegraph``: parse, call :func:`calgraph.estimation.jobs.posegraph.posegraph`, print."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from calgraph.estimation.cli import JobContext, call_job
+
+HELP = "optimise a pose graph (g2o/TORO) with gtsam: LM/GN/Dogleg/iSAM2, robust kernels, GNC, certification"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from calgraph.estimation.jobs.posegraph import DEFAULT_DATASET, FORMATS, OPTIMIZERS
+    from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS
+
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--input", metavar="FILE", help="g2o or TORO file")
+    src.add_argument(
+        "--dataset",
+        metavar="NAME",
+        help=f"registered pose graph (default {DEFAULT_DATASET}); see `calgraph datasets list --kind posegraph`",
+    )
+    p.add_argument("--format", choices=FORMATS, default="auto", help="input format (default: by tags)")
+    p.add_argument("--optimizer", choices=OPTIMIZERS, default="lm", help="default lm")
+    p.add_argument("--init", choices=INITIALISATIONS, default="chordal", help="initial estimate (default chordal)")
+    p.add_argument("--robust", choices=ROBUST_KERNELS, help="robust kernel on every edge, or gnc (outlier rejection)")
+    p.add_argument("--robust-param", type=float, help="kernel width in whitened units (default per kernel)")
+    p.add_argument(
+        "--weights",
+        choices=WEIGHTS,
+        default="file",
+        help="file: the files' full information; sesync: SE-Sync's isotropic chordal objective (default file)",
+    )
+    p.add_argument("--max-iterations", type=int, default=100)
+    p.add_argument("--write", metavar="OUT", help="write the optimised graph (g2o, or TORO if OUT ends in .graph)")
+    p.add_argument("--certify", action="store_true", help="verify global optimality (SE-Sync certificate)")
+    p.add_argument("--cross-check", action="store_true", help="re-solve in CasADi/IPOPT (small graphs) and compare")
+    p.add_argument("--ground-truth", metavar="FILE", help="ground-truth poses (g2o/TORO vertices or TUM) for ATE/RPE")
+    p.add_argument("--marginals", metavar="IDS", help="comma-separated vertex ids whose marginal covariance to report")
+
+
+def _status(it: int, before: float, after: float) -> None:
+    print(f"\r  iteration {it:4d}: cost {before:.6g} -> {after:.6g}    ", end="", file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
+    return call_job("posegraph", args, ctx, on_iteration=None if ctx.quiet else _status)
+
+
+def format_human(result: dict[str, Any]) -> str:
+    lines = [
+        f"{result['dim']}-D pose graph, {result['poses']} poses, {result['edges']} edges ({result['source']})",
+        f"  {result['optimizer']} from {result['init']} init, weights {result['weights']}"
+        + (f", robust {result['robust']}" if result["robust"] else ""),
+        f"  cost {result['initial_cost']:.6g} -> {result['final_cost']:.6g} in {result['iterations']} iterations "
+        f"({result['solve_time_s']:.3f} s)",
+    ]
+    if result.get("sesync_cost") is not None:
+        lines.append(f"  SE-Sync objective f = {result['sesync_cost']:.6g}")
+    if "certificate" in result:
+        v = result["certified"]
+        lines.append(f"  certified global optimum: {'yes' if v else 'NO' if v is False else 'not decided'}")
+    if "rejected_edges" in result:
+        lines.append(f"  GNC rejected {len(result['rejected_edges'])} edges")
+    if "cross_check" in result:
+        c = result["cross_check"]
+        lines.append(f"  CasADi cost {c['casadi_cost']:.10g} (relative difference {c['relative_cost_difference']:.1e})")
+    if "ate_rmse_m" in result:
+        lines.append(
+            f"  ATE {result['ate_rmse_m']:.4g} m, "
+            f"RPE {result['rpe_rmse_m']:.4g} m / {result['rpe_rot_rmse_deg']:.3g} deg"
+        )
+    if "written" in result:
+        lines.append(f"  wrote {result['written']}")
+    return "\n".join(lines)

@@ -1,0 +1,178 @@
+"""Hand/eye calibration (eye-in-hand or eye-to-hand) with uncertainty: the ``calgraph handeye`` job.
+
+Reads a session from a JSON file (:mod:`calgraph.datasets.handeye_json`) or a registered dataset,
+checks observability, solves the one-stage factor graph (or a closed form), reports X and Y
+with 1-sigma per axis and per-station residuals, and records frames, target, camera frustum,
+covariance ellipsoids and residual series (:func:`calgraph.estimation.state.layout.log_handeye`).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from calgraph.datasets.handeye_types import HandEyeData
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.geometry import pose_error
+from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, calibrate
+from calgraph.estimation.jobs import _check
+from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
+from calgraph.estimation.state.layout import frames_of, log_handeye
+from calgraph.estimation.state.store import SharedState
+
+__all__ = ["handeye"]
+
+
+def _load(input: str | None, dataset: str | None, stations: int | None, seed: int) -> HandEyeData:
+    if input is not None:
+        if not os.path.isfile(input):
+            raise InputError("no such file", path=input, field="--input")
+        from calgraph.datasets.handeye_json import load_handeye_json
+
+        return load_handeye_json(input)
+    from calgraph import datasets
+
+    name = dataset or "handeye_synth"
+    info = datasets.info(name)
+    if info.kind != "handeye":
+        raise InputError(f"dataset {name!r} is a {info.kind} dataset, not handeye", field="--dataset")
+    params: dict[str, Any] = {"seed": seed}
+    if stations is not None:
+        params["n_stations"] = stations
+    try:
+        data = datasets.load(name, **params)
+    except TypeError:  # real datasets take no seed / n_stations
+        data = datasets.load(name)
+    if not isinstance(data, HandEyeData):
+        raise InputError(f"dataset {name!r} did not load as a hand/eye session", field="--dataset")
+    return data
+
+
+def _default_residual(data: HandEyeData) -> str:
+    if data.T_cam_target is not None:
+        return "pose"
+    if data.observed_points is not None:
+        return "position"
+    return "reprojection"
+
+
+def handeye(
+    *,
+    input: str | None = None,
+    dataset: str | None = None,
+    stations: int | None = None,
+    method: str = "graph",
+    residual: str | None = None,
+    robust: str | None = None,
+    robust_k: float | None = None,
+    no_eiv: bool = False,
+    estimate_sigmas: bool = False,
+    init: str = "axyb",
+    cross_check: bool = False,
+    seed: int = 0,
+    state: SharedState | None = None,
+    log: LogFn | None = None,
+    progress: ProgressFn | None = None,
+) -> dict[str, Any]:
+    """Calibrate X and Y of a hand/eye session and write it into ``state``; returns the result dict.
+
+    Parameters are the options of ``calgraph handeye``: ``input`` (a hand/eye JSON file) or ``dataset``
+    (a registered hand/eye dataset, default handeye_synth, ``stations`` for synthetic ones); ``method``
+    (graph or a closed form), ``residual`` (default: pose if camera poses are given, else position, else
+    reprojection), ``robust`` and ``robust_k`` (kernel and threshold in sigmas), ``no_eiv`` (fix the hand
+    poses), ``estimate_sigmas`` (variance components first), ``init`` (closed form for the start),
+    ``cross_check`` (re-solve with CasADi). X and Y are 4x4 (metres); sigmas in degrees and metres.
+    """
+    _check.exclusive("--input", input is not None, "--dataset", dataset is not None)
+    _check.text(input, "--input", optional=True)
+    _check.text(dataset, "--dataset", optional=True)
+    stations = _check.integer(stations, "--stations", optional=True)
+    _check.choice(method, METHODS, "--method")
+    _check.choice(residual, RESIDUALS, "--residual", optional=True)
+    _check.choice(robust, ROBUST_KERNELS, "--robust", optional=True)
+    robust_k = _check.number(robust_k, "--robust-k", optional=True)
+    for value, option in ((no_eiv, "--no-eiv"), (estimate_sigmas, "--estimate-sigmas"), (cross_check, "--cross-check")):
+        _check.flag(value, option)
+    _check.choice(init, sorted(LINEAR_METHODS), "--init")
+    seed = _check.integer(seed, "--seed")
+    ctx = RunContext.make(seed, state, log, progress)
+    data = _load(input, dataset, stations, ctx.seed)
+    residual = residual or _default_residual(data)
+    ctx.log(f"handeye: {data.n_stations} stations, {data.setup}, method {method}, residual {residual}")
+    sigmas_est = None
+    if estimate_sigmas:
+        from dataclasses import replace
+
+        from calgraph.estimation.handeye import estimate_sigmas as estimate_station_sigmas
+
+        est = estimate_station_sigmas(data, residual)
+        data = replace(data, sigmas=est.sigmas)
+        s = est.sigmas
+        sigmas_est = {
+            "hand_rot_deg": float(np.degrees(s.hand_rot_rad)),
+            "hand_trans_m": s.hand_trans_m,
+            "cam_rot_deg": float(np.degrees(s.cam_rot_rad)),
+            "cam_trans_m": s.cam_trans_m,
+            "point_m": s.point_m,
+            "pixel_px": s.pixel_px,
+            "iterations": len(est.history),
+            "converged": est.converged,
+        }
+        ctx.log(f"handeye: estimated sigmas {sigmas_est}")
+    result = calibrate(
+        data,
+        method=method,
+        residual=residual,
+        robust=robust,
+        robust_k=robust_k,
+        errors_in_variables=not no_eiv,
+        init=init,
+    )
+    out: dict[str, Any] = {
+        "setup": data.setup,
+        "frames": frames_of(data.setup),
+        "source": data.source,
+        "n_stations": data.n_stations,
+        "method": result.method,
+        "residual": result.residual,
+        "X": result.X,
+        "Y": result.Y,
+        "sigma_rot_deg": result.sigma_rot_deg,
+        "sigma_trans_m": result.sigma_trans_m,
+        "sigma_rot_deg_Y": result.sigma_rot_deg_Y,
+        "sigma_trans_m_Y": result.sigma_trans_m_Y,
+        "cov_X": result.cov_X,
+        "cov_Y": result.cov_Y,
+        "iterations": result.iterations,
+        "initial_cost": result.initial_cost,
+        "final_cost": result.final_cost,
+        "station_residuals": result.station_residuals,
+        "observability": None if result.observability is None else result.observability.as_dict(),
+        "solve_time_s": result.solve_time_s,
+        "sigmas_estimated": sigmas_est,
+    }
+    if data.truth is not None:
+        er, et = pose_error(result.X, data.truth.X)
+        out["error_X"] = {"rot_deg": float(np.degrees(er)), "trans_mm": 1e3 * et}
+    if cross_check:
+        if result.method != "graph":
+            raise InputError("--cross-check compares the graph solution; use --method graph", field="--cross-check")
+        from calgraph.estimation.handeye_casadi import casadi_handeye
+
+        assert result.X_init is not None and result.Y_init is not None
+        ctx.log("handeye: cross-checking with CasADi/IPOPT ...")
+        cc = casadi_handeye(
+            data,
+            result.X_init,
+            result.Y_init,
+            residual=residual,
+            errors_in_variables=not no_eiv,
+            robust=robust,
+            robust_k=robust_k,
+            reference=(result.X, result.final_cost),
+        )
+        out["cross_check"] = cc.as_dict()
+    log_handeye(ctx.state, data, result)
+    return out

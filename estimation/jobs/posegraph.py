@@ -1,0 +1,248 @@
+"""Load, optimise, certify and record a pose graph: the ``calgraph posegraph`` job.
+
+Library use (what the end-to-end demo calls)::
+
+    from calgraph.datasets.posegraph_io import PoseGraph
+    from calgraph.estimation.posegraph import solve_posegraph
+    from calgraph.estimation.state.layout import log_posegraph
+
+    g = PoseGraph(dim=3, poses={0: start0, 1: start1, ...})
+    g.add_edge(0, 1, measurement_7, information_6x6)        # odometry and loop closures
+    sol = solve_posegraph(g, init="odometry", optimizer="lm")
+    log_posegraph(state, g, sol.initial, sol)
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calgraph import datasets
+from calgraph.datasets.posegraph_io import (
+    PoseGraph,
+    read_g2o,
+    read_posegraph,
+    read_toro,
+    read_tum,
+    write_g2o,
+    write_toro,
+)
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.jobs import _check
+from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
+from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, solve_posegraph
+from calgraph.estimation.state.layout import log_posegraph
+from calgraph.estimation.state.store import SharedState
+
+DEFAULT_DATASET = "pose3example-grid"
+#: choices of the options
+FORMATS = ("auto", "g2o", "toro")
+OPTIMIZERS = ("lm", "gn", "dogleg", "isam2")
+
+__all__ = ["posegraph", "DEFAULT_DATASET"]
+
+
+def _load(input: str | None, dataset: str | None, format: str) -> PoseGraph:
+    if input:
+        reader = {"auto": read_posegraph, "g2o": read_g2o, "toro": read_toro}[format]
+        return reader(input)
+    name = dataset or DEFAULT_DATASET
+    info = datasets.info(name)
+    if info.kind != "posegraph":
+        raise InputError(f"dataset {name!r} is a {info.kind} dataset, not a pose graph", field="--dataset")
+    g = datasets.load(name)
+    if not isinstance(g, PoseGraph):
+        raise InputError(f"dataset {name!r} did not load as a pose graph", field="--dataset")
+    return g
+
+
+def _ground_truth(path: str, ids: list[int]) -> np.ndarray:
+    p = Path(path)
+    try:
+        g = read_posegraph(p, check_connected=False)
+        poses = g.poses
+        if not poses:
+            raise InputError("ground-truth file has no vertices", path=p)
+    except InputError:
+        _, P = read_tum(p)
+        poses = {k: row for k, row in enumerate(P)}
+    missing = [v for v in ids if v not in poses]
+    if missing:
+        raise InputError(f"ground truth lacks vertices {missing[:5]}", path=p)
+    return np.stack([poses[v] for v in ids])
+
+
+def posegraph(
+    *,
+    input: str | None = None,
+    dataset: str | None = None,
+    format: str = "auto",
+    optimizer: str = "lm",
+    init: str = "chordal",
+    robust: str | None = None,
+    robust_param: float | None = None,
+    weights: str = "file",
+    max_iterations: int = 100,
+    write: str | None = None,
+    certify: bool = False,
+    cross_check: bool = False,
+    ground_truth: str | None = None,
+    marginals: str | None = None,
+    seed: int = 0,
+    state: SharedState | None = None,
+    log: LogFn | None = None,
+    progress: ProgressFn | None = None,
+    on_iteration: Callable[[int, float, float], None] | None = None,
+) -> dict[str, Any]:
+    """Optimise a pose graph and write it into ``state``; returns the result dict.
+
+    Parameters are the options of ``calgraph posegraph``: ``input`` (a g2o or TORO file, read as
+    ``format``) or ``dataset`` (default pose3example-grid); ``optimizer``, ``init``, ``robust`` (a kernel
+    or gnc) and ``robust_param`` (width in whitened units), ``weights`` (file or sesync),
+    ``max_iterations``; ``write`` (the optimised graph, TORO if it ends in .graph), ``certify``
+    (SE-Sync certificate), ``cross_check`` (CasADi), ``ground_truth`` (a file for ATE/RPE),
+    ``marginals`` (comma-separated vertex ids). ``on_iteration(iteration, cost_before, cost_after)``
+    is called after each solver iteration (the CLI draws a status line with it, which ``log("")`` ends).
+    """
+    _check.exclusive("--input", input is not None, "--dataset", dataset is not None)
+    _check.text(input, "--input", optional=True)
+    _check.text(dataset, "--dataset", optional=True)
+    _check.choice(format, FORMATS, "--format")
+    _check.choice(optimizer, OPTIMIZERS, "--optimizer")
+    _check.choice(init, INITIALISATIONS, "--init")
+    _check.choice(robust, ROBUST_KERNELS, "--robust", optional=True)
+    robust_param = _check.number(robust_param, "--robust-param", optional=True)
+    _check.choice(weights, WEIGHTS, "--weights")
+    max_iterations = _check.integer(max_iterations, "--max-iterations")
+    _check.text(write, "--write", optional=True)
+    _check.flag(certify, "--certify")
+    _check.flag(cross_check, "--cross-check")
+    _check.text(ground_truth, "--ground-truth", optional=True)
+    _check.text(marginals, "--marginals", optional=True)
+    seed = _check.integer(seed, "--seed")
+    ctx = RunContext.make(seed, state, log, progress)
+    t0 = time.perf_counter()
+    graph = _load(input, dataset, format)
+    if graph.unknown and not ctx.quiet:
+        warnings = io.StringIO()
+        graph.warn_unknown(warnings)
+        for line in warnings.getvalue().splitlines():
+            ctx.log(line)
+    t_load = time.perf_counter() - t0
+    ctx.log(
+        f"pose graph: {graph.dim}-D, {len(graph.vertex_ids())} poses, {len(graph.edges)} edges ({t_load:.3f} s to load)"
+    )
+
+    sol = solve_posegraph(
+        graph,
+        optimizer=optimizer,
+        init=init,
+        weights=weights,
+        robust=robust,
+        robust_param=robust_param,
+        max_iterations=max_iterations,
+        on_iteration=on_iteration,
+    )
+    if on_iteration is not None:
+        ctx.log("")  # ends the status line the iteration callback drew
+    result: dict[str, Any] = {
+        "source": graph.source,
+        "dim": graph.dim,
+        "poses": len(sol.poses),
+        "edges": len(graph.edges),
+        "unknown_tags": graph.unknown_tags(),
+        "optimizer": sol.optimizer,
+        "init": sol.init_method,
+        "weights": sol.weights,
+        "robust": sol.robust,
+        "initial_cost": sol.initial_cost,
+        "final_cost": sol.final_cost,
+        "sesync_cost": sol.final_cost if sol.weights == "sesync" else None,
+        "iterations": sol.iterations,
+        "costs": sol.costs,
+        "solve_time_s": sol.time_s,
+        "certified": None,
+    }
+    if sol.robust == "gnc":
+        result["rejected_edges"] = [int(k) for k in np.flatnonzero(~sol.inliers)]
+    if certify:
+        if sol.weights != "sesync":
+            result["certificate"] = {"reason": "the certificate is for the SE-Sync objective: use --weights sesync"}
+            ctx.log("certification: not done (the SE-Sync certificate needs --weights sesync)")
+        elif sol.robust is not None:
+            result["certificate"] = {"reason": "no certificate for robust objectives"}
+        else:
+            from calgraph.estimation.certify import certify as certify_solution
+            from calgraph.estimation.posegraph import solve_and_certify
+
+            cert = certify_solution(graph, sol.poses)
+            if cert.certified is not True:
+                ctx.log(
+                    f"certification failed from {sol.init_method} init (f = {sol.final_cost:.6g}); retrying from Shonan"
+                )
+                sol, cert = solve_and_certify(graph, init="shonan", optimizer=optimizer, max_iterations=max_iterations)
+                for key in ("final_cost", "sesync_cost"):
+                    result[key] = sol.final_cost
+                result["init"] = sol.init_method
+                result["iterations"] = sol.iterations
+                result["costs"] = sol.costs
+            result["certified"] = cert.certified
+            result["certificate"] = {
+                "reason": cert.reason,
+                "negative_eigenvalues": cert.negative_eigenvalues,
+                "min_eigenvalue": cert.min_eigenvalue,
+                "tolerance": cert.tolerance,
+                "stationarity": cert.stationarity,
+                "duality_gap": cert.duality_gap,
+            }
+            ctx.log(f"certification: {cert.reason}")
+    if cross_check:
+        from calgraph.estimation.posegraph_casadi import solve_posegraph_casadi
+
+        if sol.weights != "file" or sol.robust is not None:
+            raise InputError("--cross-check re-solves the file-weighted least-squares objective", field="--cross-check")
+        cs = solve_posegraph_casadi(graph, sol.initial)
+        result["cross_check"] = {
+            "casadi_cost": cs.cost,
+            "relative_cost_difference": abs(cs.cost - sol.final_cost) / max(abs(sol.final_cost), 1e-300),
+            "max_position_difference_m": max(
+                float(np.abs(cs.poses[v][:3] - sol.poses[v][:3]).max()) for v in sol.poses
+            ),
+        }
+    if ground_truth:
+        from calgraph.estimation.metrics import ate, rpe
+
+        ids = sorted(sol.poses)
+        gt = _ground_truth(ground_truth, ids)
+        est = np.stack([sol.poses[v] for v in ids])
+        a = ate(est, gt, align="se3")
+        r = rpe(est, gt)
+        result["ate_rmse_m"] = a.rmse
+        result["ate_rot_rmse_deg"] = a.rot_rmse_deg
+        result["rpe_rmse_m"] = r.rmse
+        result["rpe_rot_rmse_deg"] = r.rot_rmse_deg
+    if marginals:
+        from calgraph.estimation.metrics import marginal_covariances
+
+        try:
+            keys = [int(s) for s in marginals.split(",") if s.strip()]
+        except ValueError:
+            raise InputError(f"expected comma-separated integer ids, got {marginals!r}", field="--marginals") from None
+        bad = [k for k in keys if k not in sol.poses]
+        if bad:
+            raise InputError(f"no vertex {bad[0]}", field="--marginals")
+        assert sol.problem is not None
+        result["marginals"] = {str(k): v for k, v in marginal_covariances(sol.problem.graph, sol.values, keys).items()}
+    if write:
+        out = PoseGraph(graph.dim, dict(sol.poses), list(graph.edges), set(graph.fixed), [], list(graph.comments))
+        (write_toro if os.fspath(write).endswith(".graph") else write_g2o)(out, write)
+        result["written"] = write
+    log_posegraph(ctx.state, graph, sol.initial, sol)
+    result["time_s"] = time.perf_counter() - t0
+    return result
