@@ -10,7 +10,7 @@ from calgraph.datasets.mapmerge_synth import camera_pose, make_scene
 from calgraph.estimation import mapmerge as mm
 from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import pose_error, umeyama
-from calgraph.estimation.recording import read_entity_rows
+from calgraph.estimation.state.rerun_sink import read_entity_rows
 
 
 @pytest.fixture(scope="module")
