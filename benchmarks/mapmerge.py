@@ -1,6 +1,6 @@
 """Map-integration benchmark: freedom of threshold, accuracy against the oracle, speed against RANSAC.
 
-Usage: ``python benchmarks/mapmerge.py [--quick]``; prints markdown tables.
+Usage: ``python -m benchmarks.mapmerge [--quick]``; prints markdown tables.
 
 1. Freedom of threshold (the paper's comparison) on seeded two-room scenes with
    clutter and repeated pillars: for each of {whole area, overlapping view field}
@@ -28,9 +28,9 @@ from dataclasses import replace
 import numpy as np
 from tqdm import tqdm
 
-from calgraph.datasets.mapmerge_synth import make_scene  # noqa: E402
+from calgraph.datasets.mapmerge_synth import make_scene
 from calgraph.estimation import mapmerge as mm
-from calgraph.estimation.alignment import umeyama  # noqa: E402
+from calgraph.estimation.alignment import umeyama
 from calgraph.estimation.geometry import pose_error
 
 COMBOS = list(itertools.product(["all", "overlap"], ["fixed", "gradual"], ["fixed", "variable"]))
@@ -41,7 +41,7 @@ def freedom_table(n_scenes: int, grid: np.ndarray) -> tuple[str, dict]:
     for seed in tqdm(range(n_scenes), desc="freedom", file=sys.stderr):
         p = make_scene(seed, clutter=10, repeated=True)
         base = mm.MatchConfig()
-        cap = mm._cap_for(replace(base, eps0_m=float(grid[-1])), p.map_a, p.map_b)
+        cap = mm.threshold_cap(replace(base, eps0_m=float(grid[-1])), p.map_a, p.map_b)
         H = mm.generate_hypotheses(p.map_a, p.map_b, base, cap_m=cap)
         for final in ("threshold", "gate"):
             for s, e, th in COMBOS:
@@ -133,7 +133,7 @@ def ransac_all_pairs(p, iterations: int, eps: float, rng: np.random.Generator):
         n = min(batch, iterations - s)
         ia = np.array([rng.choice(len(a), 3, replace=False) for _ in range(n)])
         ib = np.array([rng.choice(len(b), 3, replace=False) for _ in range(n)])
-        T = mm._kabsch_batch(a[ia], b[ib])
+        T = mm.kabsch_batch(a[ia], b[ib])
         q = np.einsum("hij,nj->hni", T[:, :3, :3], b) + T[:, None, :3, 3]
         d, _ = tree.query(q.reshape(-1, 3), distance_upper_bound=eps)
         score = np.sum(np.isfinite(d.reshape(n, -1)), axis=1)
@@ -169,10 +169,7 @@ def speed_table(n_scenes: int, ransac_iterations: int) -> str:
         t0 = time.perf_counter()
         T = ransac_all_pairs(p, ransac_iterations, 0.3, np.random.default_rng(seed))
         try:
-            a, b = mm._prep(p.map_a, False), mm._prep(p.map_b, False)
-            cfg = mm.MatchConfig()
-            m, _v = mm._match_under(T, a, b, cfg, 3.0)
-            T2, m2 = mm._gate_matching(T, m, a, b, cfg, False)
+            T2, m2 = mm.matching_from_transform(p.map_a, p.map_b, T, mm.MatchConfig(), cap_m=3.0, planar=False)
             est = mm.estimate_transform(p.map_a, p.map_b, m2, T2)
             ok_r.append(mm.is_true_matching(m2, p.true_matches))
             rec_r.append(_recall(m2, p.true_matches))

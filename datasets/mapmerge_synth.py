@@ -5,7 +5,7 @@ furniture of two adjacent rooms joined by an opening (``layout="two_rooms"``)
 or along a corridor (``layout="corridor"``), seen by two sets of view points
 (map A on one side, map B on the other). Each map measures every point that
 lies in one of its view fields, from its nearest such view point, by
-triangulating noisy stereo measurements (:mod:`datasets.localmap`). Options:
+triangulating noisy stereo measurements (:mod:`calgraph.estimation.mapmerge.localmap`). Options:
 ``clutter`` adds points seen by one map only (moved objects), ``repeated``
 adds a periodic row of identical pillars that tempts wrong matches.
 The truth is ``T_a_b`` and the index pairs of common points.
@@ -31,7 +31,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.gtsam_data import gtsam_data_dir
-from calgraph.datasets.localmap import LocalMap, MapPair, in_view_field, observe_points
 from calgraph.datasets.registry import DatasetInfo, register
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import (
@@ -41,6 +40,7 @@ from calgraph.estimation.geometry import (
     transform_from_rt,
     triangulate_stereo,
 )
+from calgraph.estimation.mapmerge.localmap import LocalMap, MapPair, in_view_field, observe_points
 
 __all__ = [
     "LAYOUTS",

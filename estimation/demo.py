@@ -24,7 +24,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.demo_world import DemoConfig, DemoWorld, capture_view, make_demo_world
-from calgraph.datasets.localmap import LocalMap
 from calgraph.datasets.posegraph_io import PoseGraph
 from calgraph.estimation.geometry import (
     StereoParams,
@@ -44,7 +43,7 @@ from calgraph.estimation.job_mapmerge import log_mapmerge
 from calgraph.estimation.job_plan import log_plan
 from calgraph.estimation.job_posegraph import log_posegraph
 from calgraph.estimation.job_range import log_range
-from calgraph.estimation.mapmerge import MatchConfig, MergeResult, merge_maps
+from calgraph.estimation.mapmerge import LocalMap, MatchConfig, MergeResult, merge_maps
 from calgraph.estimation.metrics import ate
 from calgraph.estimation.posegraph import PoseGraphSolution, solve_posegraph
 from calgraph.estimation.state import SharedState

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from calgraph.datasets.localmap import LocalMap, MapPair, read_mapmerge_json
+from calgraph.datasets.mapmerge_json import read_mapmerge_json
 from calgraph.estimation.cli import JobContext
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import pose_error
@@ -18,6 +18,8 @@ from calgraph.estimation.mapmerge import (
     FINALS,
     SEARCHES,
     THRESHOLDS,
+    LocalMap,
+    MapPair,
     MatchConfig,
     MergeResult,
     cross_check_casadi,
