@@ -52,3 +52,9 @@ def test_too_few_and_collinear_common_points_are_named_errors(noisy_scene):
         mm.estimate_transform(ma, ma, np.column_stack([np.arange(6), np.arange(6)]), np.eye(4))
     with pytest.raises(DegenerateError):
         mm.merge_maps(ma, ma)
+
+
+def test_robust_kernels_are_the_shared_vocabulary():
+    from calgraph.estimation.robust import KERNELS
+
+    assert set(mm.ROBUST_KERNELS) - {"none"} <= set(KERNELS) and "none" in mm.ROBUST_KERNELS
