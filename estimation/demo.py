@@ -25,7 +25,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.demo_world import DemoConfig, DemoWorld, capture_view, make_demo_world
-from calgraph.datasets.localmap import LocalMap
 from calgraph.estimation.geometry import (
     StereoParams,
     camera_model,
@@ -38,7 +37,7 @@ from calgraph.estimation.geometry import (
 )
 from calgraph.estimation.handeye import HandEyeResult, calibrate
 from calgraph.estimation.handeye_casadi import casadi_handeye
-from calgraph.estimation.mapmerge import MatchConfig, MergeResult, merge_maps
+from calgraph.estimation.mapmerge import LocalMap, MatchConfig, MergeResult, merge_maps
 from calgraph.estimation.posegraph import PoseGraph, PoseGraphSolution, ate, solve_posegraph
 from calgraph.estimation.state.layout import (
     log_clusters,

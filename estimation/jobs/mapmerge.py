@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from calgraph.datasets.localmap import MapPair, read_mapmerge_json
+from calgraph.datasets.mapmerge_json import read_mapmerge_json
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.jobs import _check
@@ -17,6 +17,7 @@ from calgraph.estimation.mapmerge import (
     FINALS,
     SEARCHES,
     THRESHOLDS,
+    MapPair,
     MatchConfig,
     cross_check_casadi,
     is_true_matching,

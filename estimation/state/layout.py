@@ -37,10 +37,9 @@ from calgraph.estimation.state.store import Calibration, Camera, Covariances, Im
 
 if TYPE_CHECKING:
     from calgraph.datasets.handeye_types import HandEyeData
-    from calgraph.datasets.localmap import LocalMap
     from calgraph.estimation.demo import DemoResult
     from calgraph.estimation.handeye import HandEyeResult
-    from calgraph.estimation.mapmerge import MergeResult
+    from calgraph.estimation.mapmerge import LocalMap, MergeResult
     from calgraph.estimation.posegraph import PoseGraph, PoseGraphSolution
     from calgraph.perception.flow_range import RangeResult
     from calgraph.planning.problem import MovingProblem, PlanResult, StaticProblem
