@@ -18,9 +18,9 @@ Prints markdown tables (pasted into docs/benchmarks.md under "## Hand/eye calibr
 
 Usage::
 
-    nice -n 10 /work/venv/bin/python benchmarks/handeye.py            # full run
-    /work/venv/bin/python benchmarks/handeye.py --quick               # smoke run (a minute)
-    python benchmarks/handeye.py --executor dask --scheduler tcp://HOST:PORT   # trials on a cluster
+    nice -n 10 python -m benchmarks.handeye            # full run
+    python -m benchmarks.handeye --quick               # smoke run (a minute)
+    python -m benchmarks.handeye --executor dask --scheduler tcp://HOST:PORT   # trials on a cluster
 """
 
 from __future__ import annotations
@@ -42,15 +42,23 @@ from typing import Any  # noqa: E402
 import gtsam  # noqa: E402
 import numpy as np  # noqa: E402
 
-from calgraph.datasets.handeye_opencv import opencv_hand_eye, opencv_robot_world  # noqa: E402
 from calgraph.datasets.handeye_synth import make_random_session  # noqa: E402
-from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas  # noqa: E402
 from calgraph.estimation import batch  # noqa: E402
 from calgraph.estimation.errors import CalgraphError  # noqa: E402
 from calgraph.estimation.files import write_atomic  # noqa: E402
 from calgraph.estimation.geometry import invert_transform, pose_error  # noqa: E402
-from calgraph.estimation.handeye import calibrate, camera_poses_from_points, stacked_jacobian  # noqa: E402
-from calgraph.estimation.handeye_linear import LINEAR_METHODS, equation_terms, solve_linear  # noqa: E402
+from calgraph.estimation.handeye import (  # noqa: E402
+    LINEAR_METHODS,
+    HandEyeData,
+    HandEyeSigmas,
+    calibrate,
+    camera_poses_from_points,
+    equation_terms,
+    opencv_hand_eye,
+    opencv_robot_world,
+    solve_linear,
+    stacked_jacobian,
+)
 
 CV_HE = ("tsai", "park", "horaud", "andreff", "daniilidis")
 CV_RW = ("shah", "li")
@@ -256,7 +264,7 @@ def real_data_table() -> str:
     real = [d for d in datasets.list_datasets("handeye") if not d.name.startswith("handeye_synth") and d.available]
     if not real:
         return "_No real hand/eye dataset is registered on this branch: real-data spread not measured._"
-    from calgraph.datasets.handeye_check import target_spread
+    from calgraph.estimation.handeye import target_spread
 
     lines = [
         "| dataset | method | spread rot rms / max (deg) | spread trans rms / max (mm) |",

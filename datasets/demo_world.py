@@ -28,10 +28,10 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.flow_synth import FlowScene, Plane, Sphere, render, textured_scene
 from calgraph.datasets.handeye_arm import make_arm_session
-from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
 from calgraph.datasets.registry import DatasetInfo, register
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import invert_transform, planar_pose_matrix, relative_planar, transform_from_rt
+from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
 
 __all__ = [
     "DemoConfig",

@@ -32,18 +32,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calgraph.datasets.handeye_synth import (
-    DEFAULT_BOARD,
-    DEFAULT_CAMERA,
-    Chessboard,
-    _check_setup,
-    sample_views,
-    session_from_views,
-)
-from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
+from calgraph.datasets.handeye_synth import DEFAULT_CAMERA, _check_setup, sample_views, session_from_views
 from calgraph.datasets.registry import DatasetInfo, register
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import PinholeCamera, invert_transform, rotation_about, transform_from_rt
+from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
+from calgraph.perception.chessboard import DEFAULT_BOARD, Chessboard
 
 __all__ = [
     "DHParameters",

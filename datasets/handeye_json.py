@@ -16,13 +16,13 @@ Position-only instead of (or as well as) ``camera_poses``::
 
 Setups: eye-in-hand (camera on the hand) solves ``X = T_hand_cam``,
 ``Y = T_base_target``; eye-to-hand (camera fixed, target on the hand) solves
-``X = T_base_cam``, ``Y = T_hand_target`` (see :mod:`datasets.handeye_types`).
+``X = T_base_cam``, ``Y = T_hand_target`` (see :mod:`calgraph.estimation.handeye.data`).
 
 ``sigmas`` (all optional, 1-sigma per axis): ``rot_deg`` and ``trans_m`` set
 both the hand and the camera pose noise; ``hand_rot_deg``, ``hand_trans_m``,
 ``cam_rot_deg``, ``cam_trans_m``, ``point_m``, ``pixel_px`` set one each (and
 win over the shared keys). Missing values take the defaults of
-:class:`datasets.handeye_types.HandEyeSigmas`.
+:class:`calgraph.estimation.handeye.data.HandEyeSigmas`.
 
 Optional extensions (written by :func:`save_handeye_json` so that every
 :class:`HandEyeData` round-trips): ``"pixels"`` (N x M ``[u, v]`` or null),
@@ -49,10 +49,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from calgraph.datasets.handeye_types import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import write_atomic
 from calgraph.estimation.geometry import as_transform
+from calgraph.estimation.handeye.data import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
 
 __all__ = ["MIN_STATIONS", "load_handeye_json", "save_handeye_json", "handeye_from_dict", "handeye_to_dict"]
 

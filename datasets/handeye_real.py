@@ -8,20 +8,8 @@ Image-folder sessions (st_handeye_real, Koide & Menegatti, RA-L 2019)
     ``findChessboardCornersSB``), the board pose ``T_cam_target`` comes from
     ``solvePnP`` with the recorded intrinsics and distortion, and the pixels
     are kept for reprojection factors. Images where detection fails are
-    skipped and reported (:class:`ImageSession`).
-
-    The corner ordering is canonicalised: a symmetric board (even x even
-    squares, as the 10 x 12-square board here) can be returned by the
-    detector in either of two orders 180 deg apart, and a detector may also
-    return a mirrored order. Mirrored orders are detected per image (the
-    board normal of the PnP pose must point away from the camera, as in
-    :class:`datasets.handeye_synth.Chessboard`) and re-indexed; the 180 deg
-    ambiguity cannot be seen in one image and is resolved over the session
-    with the hand poses: the rotation angle of every relative hand motion
-    equals that of the corresponding relative camera motion (AX = XB is a
-    conjugation, Tsai & Lenz 1989), which a flipped station breaks. Of the
-    two consistent global choices the one whose board x axis points to the
-    image's right on average (sum of ``R_cam_target[0, 0]`` > 0) is kept.
+    skipped and reported (:class:`ImageSession`). Detection, corner-order
+    canonicalisation and PnP are in :mod:`calgraph.perception.chessboard`.
 
 ETH ASL pose streams (``ethz/*.zip``)
     two CSV streams ``t, x, y, z, qx, qy, qz, qw`` read directly from the zip,
@@ -33,8 +21,8 @@ ETH ASL pose streams (``ethz/*.zip``)
     stamps (SLERP for rotation, linear for translation) where both
     neighbouring hand samples lie within ``max_gap_s``; the clock offset
     between the streams is estimated by cross-correlating their angular
-    speeds (:func:`estimate_time_offset`), and stations are taken every
-    ``station_interval_s``.
+    speeds (:func:`calgraph.estimation.handeye.time_offset.estimate_time_offset`),
+    and stations are taken every ``station_interval_s``.
 """
 
 from __future__ import annotations
@@ -48,20 +36,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from calgraph.datasets.handeye_synth import DEFAULT_BOARD, Chessboard
-from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
 from calgraph.datasets.registry import DatasetInfo, register, shared_dir
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.geometry import (
-    as_transform,
-    invert_transform,
-    project_points,
-    rotation_angles,
-    so3_exp_batch,
-    so3_log_batch,
-    transform_from_rt,
+from calgraph.estimation.geometry import as_transform, invert_transform, matrices_from_quat_xyzw, rotation_angles
+from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
+from calgraph.estimation.handeye.time_offset import associate_streams, estimate_time_offset
+from calgraph.perception.chessboard import (
+    DEFAULT_BOARD,
+    CharucoBoard,
+    Chessboard,
+    canonicalise_board_orderings,
+    detect_charuco,
+    detect_chessboard,
+    pnp_pose,
 )
 
 __all__ = [
@@ -69,17 +58,9 @@ __all__ = [
     "ImageSession",
     "read_camera_info",
     "read_pose_file",
-    "detect_chessboard",
-    "pnp_pose",
-    "canonicalise_board_orderings",
     "load_image_session",
-    "CharucoBoard",
-    "detect_charuco",
     "load_charuco_session",
     "read_pose_stream",
-    "interpolate_poses",
-    "associate_streams",
-    "estimate_time_offset",
     "load_ethz",
     "handeye_shared_dir",
 ]
@@ -160,172 +141,6 @@ def read_pose_file(path: str | Path) -> FloatArray:
         return as_transform(M, field=p.name)
     except InputError as exc:
         raise InputError(exc.message, path=p) from None
-
-
-# ---------------------------------------------------------------------------------------------
-# chessboard detection and ordering
-
-
-def detect_chessboard(
-    image: NDArray[Any],
-    board: Chessboard = DEFAULT_BOARD,
-    *,
-    K: ArrayLike | None = None,
-    dist: ArrayLike | None = None,
-    max_rms_px: float = 1.0,
-) -> tuple[FloatArray, str] | None:
-    """Pixel positions (M, 2) of the board's inner corners and the detector used, or None if not found.
-
-    First OpenCV's classic ``findChessboardCorners`` refined by
-    ``cornerSubPix`` (window scaled to the corner spacing). If that fails,
-    or (with intrinsics ``K``, ``dist`` given) its PnP reprojection RMS
-    exceeds ``max_rms_px`` (a mislocated corner: seen on blurred images),
-    ``findChessboardCornersSB`` is tried too and the detection with the lower
-    RMS is kept. The order is the detector's: see
-    :func:`canonicalise_board_orderings`. ``image`` is grey or BGR.
-    """
-    import cv2
-
-    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    size = (board.cols, board.rows)
-    found: list[tuple[float, FloatArray, str]] = []
-    ok, corners = cv2.findChessboardCorners(
-        gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-    )
-    if ok:
-        c = corners.reshape(board.rows, board.cols, 2)
-        spacing = float(np.median(np.linalg.norm(np.diff(c, axis=1), axis=2)))
-        half = int(np.clip(0.4 * spacing, 2, 11))
-        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-3)
-        corners = cv2.cornerSubPix(gray, corners, (half, half), (-1, -1), criteria)
-        px = np.asarray(corners, dtype=float).reshape(-1, 2)
-        rms = pnp_pose(board.points, px, K, dist)[1] if K is not None and dist is not None else 0.0
-        found.append((rms, px, "findChessboardCorners+cornerSubPix"))
-        if rms <= max_rms_px:
-            return px, found[0][2]
-    ok, corners = cv2.findChessboardCornersSB(gray, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
-    if ok:
-        px = np.asarray(corners, dtype=float).reshape(-1, 2)
-        rms = pnp_pose(board.points, px, K, dist)[1] if K is not None and dist is not None else 0.0
-        found.append((rms, px, "findChessboardCornersSB"))
-    if not found:
-        return None
-    best = min(found, key=lambda f: f[0])
-    return best[1], best[2]
-
-
-def pnp_pose(points: FloatArray, pixels: FloatArray, K: ArrayLike, dist: ArrayLike) -> tuple[FloatArray, float]:
-    """``T_cam_target`` (4, 4) by OpenCV's iterative PnP on the finite pixels, and the RMS reprojection error (px)."""
-    import cv2
-
-    ok = np.isfinite(pixels[:, 0])
-    if ok.sum() < 4:
-        raise InputError(f"PnP needs >= 4 points, got {int(ok.sum())}", field="pixels")
-    K = np.asarray(K, dtype=float)
-    dist = np.asarray(dist, dtype=float)
-    good, rvec, tvec = cv2.solvePnP(points[ok], pixels[ok], K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
-    if not good:
-        raise InputError("PnP failed", field="pixels")
-    T = transform_from_rt(cv2.Rodrigues(rvec)[0], tvec.ravel())
-    p_cam = (T @ np.c_[points[ok], np.ones(int(ok.sum()))].T).T[:, :3]
-    rms = float(np.sqrt(np.mean(np.sum((project_points(p_cam, K, dist) - pixels[ok]) ** 2, axis=1))))
-    return T, rms
-
-
-def _mirror(board: Chessboard) -> NDArray[np.intp]:
-    """Index map reversing the columns in each row (a mirror of the grid)."""
-    idx = np.arange(board.rows * board.cols).reshape(board.rows, board.cols)
-    return idx[:, ::-1].ravel()
-
-
-def _rotation_angle(R: FloatArray) -> float:
-    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
-
-
-def canonicalise_board_orderings(
-    T_base_hand: ArrayLike,
-    pixels: ArrayLike,
-    K: ArrayLike,
-    dist: ArrayLike,
-    board: Chessboard = DEFAULT_BOARD,
-) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.bool_], FloatArray]:
-    """Make the corner ordering of every station consistent (see the module docstring).
-
-    Parameters
-    ----------
-    T_base_hand
-        (N, 4, 4) hand poses (either setup: only relative rotation angles are used).
-    pixels
-        (N, M, 2) detected corners per station, OpenCV order (NaN allowed).
-
-    Returns
-    -------
-    pixels
-        (N, M, 2) re-indexed so that pixel k of every station images ``board.points[k]``.
-    T_cam_target
-        (N, 4, 4) PnP poses of the re-indexed pixels.
-    mirrored, flipped
-        (N,) which stations were mirrored / turned by 180 deg (the global
-        choice: the board's x axis points to the image's right on average).
-    angle_residual_rad
-        (N,) median over the other stations of |angle(hand motion) - angle(camera motion)|
-        after canonicalisation: large values mark a station inconsistent with the rest.
-    """
-    H = np.asarray(T_base_hand, dtype=float)
-    px = np.asarray(pixels, dtype=float).copy()
-    n, m = px.shape[:2]
-    if m != board.rows * board.cols:
-        raise InputError(f"expected {board.rows * board.cols} corners per station, got {m}", field="pixels")
-    pts = board.points
-    mirror = _mirror(board)
-    mirrored = np.zeros(n, dtype=bool)
-    C = np.zeros((n, 4, 4))
-    for i in range(n):
-        T, _ = pnp_pose(pts, px[i], K, dist)
-        if T[:3, 2] @ T[:3, 3] < 0:  # board normal towards the camera: a mirrored ordering
-            px[i] = px[i][mirror]
-            mirrored[i] = True
-            T, _ = pnp_pose(pts, px[i], K, dist)
-        C[i] = T
-    # 180 deg ambiguity: flipping station j turns its camera rotation by Rz(pi) in the target frame
-    a_hand = np.array([[_rotation_angle(H[i, :3, :3].T @ H[j, :3, :3]) for j in range(n)] for i in range(n)])
-    Rz = np.diag([-1.0, -1.0, 1.0])
-
-    def cam_angle(i: int, si: bool, j: int, sj: bool) -> float:
-        Ri = C[i, :3, :3] @ Rz if si else C[i, :3, :3]
-        Rj = C[j, :3, :3] @ Rz if sj else C[j, :3, :3]
-        return _rotation_angle(Ri @ Rj.T)
-
-    flips = np.zeros(n, dtype=bool)
-
-    def station_cost(j: int, sj: bool) -> float:
-        return float(sum(abs(cam_angle(i, bool(flips[i]), j, sj) - a_hand[i, j]) for i in range(n) if i != j))
-
-    for j in range(1, n):  # greedy against the stations decided so far
-        costs = [sum(abs(cam_angle(i, bool(flips[i]), j, s) - a_hand[i, j]) for i in range(j)) for s in (False, True)]
-        flips[j] = costs[1] < costs[0]
-    for _ in range(n):  # local improvement against all stations
-        changed = False
-        for j in range(n):
-            if station_cost(j, not flips[j]) < station_cost(j, bool(flips[j])):
-                flips[j] = not flips[j]
-                changed = True
-        if not changed:
-            break
-    # global choice (both are consistent): the board's x axis points to the image's right on average
-    Rx = np.where(flips, -C[:, 0, 0], C[:, 0, 0])  # camera-x component of the target x axis after the flips
-    if Rx.sum() < 0:
-        flips = ~flips
-    for k in np.flatnonzero(flips):
-        px[k] = px[k][::-1]
-        C[k], _ = pnp_pose(pts, px[k], K, dist)
-    resid = np.array(
-        [
-            np.median([abs(_rotation_angle(C[i, :3, :3] @ C[j, :3, :3].T) - a_hand[i, j]) for i in range(n) if i != j])
-            for j in range(n)
-        ]
-    )
-    return px, C, mirrored, flips, resid
 
 
 # ---------------------------------------------------------------------------------------------
@@ -460,49 +275,6 @@ def load_image_session(
     return ImageSession(data, stations, skipped, rms, detectors, mirrored, flipped, np.rad2deg(resid))
 
 
-@dataclass(frozen=True)
-class CharucoBoard:
-    """A ChArUco board: ``squares = (nx, ny)`` squares, ``square_m`` and ``marker_m`` side lengths, an ArUco dictionary.
-
-    Corner ``k`` is OpenCV's ChArUco corner id ``k``; its position in the
-    target frame is ``cv2.aruco.CharucoBoard.getChessboardCorners()[k]``
-    (z = 0). Marker ids make the ordering unambiguous, so no
-    canonicalisation is needed.
-    """
-
-    squares: tuple[int, int]
-    square_m: float
-    marker_m: float
-    dictionary: str = "DICT_4X4_50"
-
-    def opencv(self) -> Any:
-        """The ``cv2.aruco.CharucoBoard``."""
-        import cv2
-
-        if not hasattr(cv2.aruco, self.dictionary):
-            raise InputError(f"unknown ArUco dictionary {self.dictionary!r}", field="dictionary")
-        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
-        return cv2.aruco.CharucoBoard(self.squares, self.square_m, self.marker_m, d)
-
-    @property
-    def points(self) -> FloatArray:
-        """((nx - 1) * (ny - 1), 3) corner positions in the target frame, metres."""
-        return np.asarray(self.opencv().getChessboardCorners(), dtype=float).reshape(-1, 3)
-
-
-def detect_charuco(image: NDArray[Any], board: CharucoBoard, min_corners: int = 6) -> tuple[FloatArray, str] | None:
-    """(M, 2) ChArUco corner pixels indexed by corner id (NaN where not seen), or None if fewer than ``min_corners``."""
-    import cv2
-
-    b = board.opencv()
-    corners, ids, _, _ = cv2.aruco.CharucoDetector(b).detectBoard(image)
-    if ids is None or len(ids) < min_corners:
-        return None
-    px = np.full((len(b.getChessboardCorners()), 2), np.nan)
-    px[np.asarray(ids, dtype=int).ravel()] = np.asarray(corners, dtype=float).reshape(-1, 2)
-    return px, "CharucoDetector"
-
-
 def load_charuco_session(
     folder: str | Path,
     board: CharucoBoard,
@@ -531,11 +303,11 @@ def load_charuco_session(
     pts = board.points
     poses = [pnp_pose(pts, p, cam.K, cam.dist) for p in px]
     C = np.stack([c for c, _ in poses])
-    a_hand = np.array([[_rotation_angle(H[i, :3, :3].T @ H[j, :3, :3]) for j in range(len(H))] for i in range(len(H))])
+    a_hand = np.array([[rotation_angles(H[i, :3, :3].T @ H[j, :3, :3]) for j in range(len(H))] for i in range(len(H))])
     resid = np.array(
         [
             np.median(
-                [abs(_rotation_angle(C[i, :3, :3] @ C[j, :3, :3].T) - a_hand[i, j]) for i in range(len(H)) if i != j]
+                [abs(rotation_angles(C[i, :3, :3] @ C[j, :3, :3].T) - a_hand[i, j]) for i in range(len(H)) if i != j]
             )
             for j in range(len(H))
         ]
@@ -620,138 +392,11 @@ def read_pose_stream(zip_path: str | Path, member: str) -> tuple[FloatArray, Flo
     a = a[np.argsort(a[:, 0], kind="stable")]
     keep = np.r_[True, np.diff(a[:, 0]) > 0]
     a = a[keep]
-    x, y, z, w = (a[:, 4:8] / np.linalg.norm(a[:, 4:8], axis=1)[:, None]).T
     T = np.zeros((len(a), 4, 4))
-    T[:, 0, :3] = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1)
-    T[:, 1, :3] = np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1)
-    T[:, 2, :3] = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    T[:, :3, :3] = matrices_from_quat_xyzw(a[:, 4:8])
     T[:, :3, 3] = a[:, 1:4]
     T[:, 3, 3] = 1.0
     return a[:, 0], T
-
-
-def interpolate_poses(
-    t: ArrayLike, T: ArrayLike, t_query: ArrayLike, max_gap_s: float = 0.1
-) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Poses at ``t_query``: SLERP of rotation (``R0 Exp(s Log(R0^T R1))``), linear translation.
-
-    Returns (Q, 4, 4) poses and a (Q,) mask of queries bracketed by two
-    samples less than ``max_gap_s`` apart (other rows are NaN).
-    """
-    t = np.asarray(t, dtype=float)
-    T = np.asarray(T, dtype=float)
-    tq = np.asarray(t_query, dtype=float)
-    out = np.full((len(tq), 4, 4), np.nan)
-    j = np.searchsorted(t, tq, side="right")
-    ok = (j > 0) & (j < len(t))
-    jj = np.clip(j, 1, len(t) - 1)
-    ok &= (t[jj] - t[jj - 1]) <= max_gap_s
-    q = np.flatnonzero(ok)
-    i0, i1 = jj[q] - 1, jj[q]
-    s = (tq[q] - t[i0]) / (t[i1] - t[i0])
-    R0, R1 = T[i0, :3, :3], T[i1, :3, :3]
-    R = R0 @ so3_exp_batch(s[:, None] * so3_log_batch(np.swapaxes(R0, 1, 2) @ R1))
-    res = np.zeros((len(q), 4, 4))
-    res[:, :3, :3] = R
-    res[:, :3, 3] = (1 - s)[:, None] * T[i0, :3, 3] + s[:, None] * T[i1, :3, 3]
-    res[:, 3, 3] = 1.0
-    out[q] = res
-    return out, ok
-
-
-def associate_streams(
-    t_a: ArrayLike,
-    T_a: ArrayLike,
-    t_b: ArrayLike,
-    T_b: ArrayLike,
-    *,
-    method: str = "interpolate",
-    time_offset_s: float = 0.0,
-    tolerance_s: float = 0.005,
-    max_gap_s: float = 0.1,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Pair stream a with stream b at stream b's stamps (shifted by ``time_offset_s``, in a's clock).
-
-    method
-        "interpolate": a is interpolated (:func:`interpolate_poses`) at
-        ``t_b + time_offset_s``; "nearest": a's nearest sample, kept if within
-        ``tolerance_s``.
-
-    Returns
-    -------
-    (K,) stamps (a's clock), (K, 4, 4) poses of a, (K, 4, 4) poses of b.
-    """
-    ta = np.asarray(t_a, dtype=float)
-    Ta = np.asarray(T_a, dtype=float)
-    tb = np.asarray(t_b, dtype=float) + time_offset_s
-    Tb = np.asarray(T_b, dtype=float)
-    if method == "interpolate":
-        Pa, ok = interpolate_poses(ta, Ta, tb, max_gap_s)
-        return tb[ok], Pa[ok], Tb[ok]
-    if method == "nearest":
-        j = np.clip(np.searchsorted(ta, tb), 1, len(ta) - 1)
-        j = np.where(np.abs(ta[j - 1] - tb) < np.abs(ta[j] - tb), j - 1, j)
-        ok = np.abs(ta[j] - tb) <= tolerance_s
-        return tb[ok], Ta[j[ok]], Tb[ok]
-    raise InputError(f"method must be 'interpolate' or 'nearest', got {method!r}", field="method")
-
-
-def _angular_speed(t: FloatArray, T: FloatArray, grid: FloatArray, half_window_s: float) -> FloatArray:
-    """|omega| (rad/s) on ``grid`` from rotations half a window before and after (NaN where not covered)."""
-    before, ok0 = interpolate_poses(t, T, grid - half_window_s, max_gap_s=0.2)
-    after, ok1 = interpolate_poses(t, T, grid + half_window_s, max_gap_s=0.2)
-    out = np.full(len(grid), np.nan)
-    ok = ok0 & ok1
-    out[ok] = rotation_angles(np.swapaxes(before[ok, :3, :3], 1, 2) @ after[ok, :3, :3]) / (2 * half_window_s)
-    return out
-
-
-def estimate_time_offset(
-    t_a: ArrayLike,
-    T_a: ArrayLike,
-    t_b: ArrayLike,
-    T_b: ArrayLike,
-    *,
-    max_offset_s: float = 0.5,
-    rate_hz: float = 100.0,
-    half_window_s: float = 0.05,
-) -> float:
-    """The offset ``d`` such that stream b's stamp ``t`` corresponds to a's ``t + d``.
-
-    The magnitude of the angular velocity is frame independent (a rigid
-    mount rotates both frames by conjugate rotations), so the two streams'
-    angular-speed signals are resampled at ``rate_hz`` and cross-correlated
-    (normalised, over lags within ``max_offset_s``); the peak is refined by a
-    parabola through its neighbours.
-    """
-    ta, tb = np.asarray(t_a, dtype=float), np.asarray(t_b, dtype=float)
-    Ta, Tb = np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float)
-    lo, hi = max(ta[0], tb[0]), min(ta[-1], tb[-1])
-    if hi - lo < 4 * max_offset_s:
-        raise InputError("the streams overlap too little in time to estimate their offset", field="time_offset_s")
-    dt = 1.0 / rate_hz
-    grid = np.arange(lo, hi, dt)
-    wa = _angular_speed(ta, Ta, grid, half_window_s)
-    wb = _angular_speed(tb, Tb, grid, half_window_s)
-    lags = np.arange(-int(max_offset_s * rate_hz), int(max_offset_s * rate_hz) + 1)
-    score = np.full(len(lags), -np.inf)
-    for k, L in enumerate(lags):
-        # b at grid[i] matches a at grid[i] + L*dt
-        if L >= 0:
-            x, y = wa[L:], wb[: len(wb) - L]
-        else:
-            x, y = wa[: len(wa) + L], wb[-L:]
-        ok = np.isfinite(x) & np.isfinite(y)
-        if ok.sum() > 10:
-            x0, y0 = x[ok] - x[ok].mean(), y[ok] - y[ok].mean()
-            score[k] = float(x0 @ y0 / (np.linalg.norm(x0) * np.linalg.norm(y0) + 1e-300))
-    k = int(np.argmax(score))
-    frac = 0.0
-    if 0 < k < len(lags) - 1 and np.all(np.isfinite(score[k - 1 : k + 2])):
-        a, b, c = score[k - 1 : k + 2]
-        den = a - 2 * b + c
-        frac = 0.5 * (a - c) / den if den < 0 else 0.0
-    return float((lags[k] + frac) * dt)
 
 
 _ETHZ = {

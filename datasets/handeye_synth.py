@@ -3,7 +3,7 @@
 The generator places a camera around a planar chessboard (the views a person
 would take when calibrating: the board in view, tilted up to ~40 deg, rolled
 about the optical axis), then derives the hand poses from the ground-truth
-``X`` and ``Y`` so that the hand/eye equation of :mod:`datasets.handeye_types`
+``X`` and ``Y`` so that the hand/eye equation of :mod:`calgraph.estimation.handeye.data`
 holds exactly before noise:
 
 - eye-in-hand (``X = T_hand_cam``, ``Y = T_base_target``):
@@ -41,13 +41,11 @@ rotation at all).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calgraph.datasets.handeye_types import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
 from calgraph.datasets.registry import DatasetInfo, register
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import (
@@ -55,16 +53,17 @@ from calgraph.estimation.geometry import (
     invert_transform,
     project_points,
     rotation_about,
+    rotation_angles,
     transform_from_rt,
     transform_from_twist,
     uniform_rotation,
 )
+from calgraph.estimation.handeye.data import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
+from calgraph.perception.chessboard import DEFAULT_BOARD, Chessboard, solve_pnp
 
 __all__ = [
     "MEASUREMENTS",
     "DEGENERATE_KINDS",
-    "Chessboard",
-    "DEFAULT_BOARD",
     "DEFAULT_CAMERA",
     "make_random_session",
     "make_degenerate_session",
@@ -79,33 +78,6 @@ DEGENERATE_KINDS = ("one_axis", "pure_translation")
 FloatArray = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class Chessboard:
-    """A planar chessboard target: ``cols`` x ``rows`` inner corners, ``square_m`` apart.
-
-    Corner ``k = r * cols + c`` sits at ``(c * square_m, r * square_m, 0)`` in
-    the target frame (OpenCV's ``findChessboardCorners`` row-major order with
-    ``patternSize = (cols, rows)``); the board's normal is the target z axis.
-    Default: 9 x 11 inner corners, 20.2 mm squares, as in the st_handeye data.
-    """
-
-    cols: int = 9
-    rows: int = 11
-    square_m: float = 0.0202
-
-    @property
-    def points(self) -> FloatArray:
-        """(cols * rows, 3) corner positions in the target frame, metres."""
-        r, c = np.meshgrid(np.arange(self.rows), np.arange(self.cols), indexing="ij")
-        return np.stack([c.ravel() * self.square_m, r.ravel() * self.square_m, np.zeros(r.size)], axis=1)
-
-    @property
-    def center(self) -> FloatArray:
-        """(3,) centre of the corner grid in the target frame, metres."""
-        return np.array([(self.cols - 1) * self.square_m / 2, (self.rows - 1) * self.square_m / 2, 0.0])
-
-
-DEFAULT_BOARD = Chessboard()
 DEFAULT_CAMERA = PinholeCamera()
 
 
@@ -189,7 +161,7 @@ def sample_views(
         direction = np.array([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), -np.cos(tilt)])
         T = _look_at(aim + d * direction, aim, rng.uniform(-1, 1) * np.deg2rad(max_roll_deg))
         if views:
-            ang = _angle(views[-1][:3, :3].T @ T[:3, :3])
+            ang = rotation_angles(views[-1][:3, :3].T @ T[:3, :3])
             if not lo <= ang <= hi:
                 continue
         p_cam = (invert_transform(T) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
@@ -199,11 +171,6 @@ def sample_views(
         if len(views) == n_stations:
             return np.stack(views)
     raise InputError(f"could not sample {n_stations} views satisfying the constraints in {max_tries} tries")
-
-
-def _angle(R: FloatArray) -> float:
-    c = (np.trace(R) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
 def random_X_Y(setup: str, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
@@ -255,7 +222,7 @@ def session_from_views(
     T_target_cam
         (N, 4, 4) true camera poses in the target frame.
     setup, X, Y
-        Setup and ground truth (see :mod:`datasets.handeye_types`).
+        Setup and ground truth (see :mod:`calgraph.estimation.handeye.data`).
     rng, sigmas, measurement
         Noise source, 1-sigma noise, and "pose" | "points" | "pixels".
     outliers
@@ -331,17 +298,8 @@ def session_from_views(
 
 def _pnp(points: FloatArray, pixels: FloatArray, camera: PinholeCamera) -> FloatArray:
     """T_cam_target from the seen pixels of the board by OpenCV's iterative PnP (NaN pose if < 4 seen)."""
-    import cv2
-
-    ok = np.isfinite(pixels[:, 0])
-    if ok.sum() < 4:
-        return np.full((4, 4), np.nan)
-    good, rvec, tvec = cv2.solvePnP(
-        points[ok], pixels[ok], camera.K, np.asarray(camera.dist, dtype=float), flags=cv2.SOLVEPNP_ITERATIVE
-    )
-    if not good:
-        return np.full((4, 4), np.nan)
-    return transform_from_rt(cv2.Rodrigues(rvec)[0], tvec.ravel())
+    T = solve_pnp(points, pixels, camera.K, np.asarray(camera.dist, dtype=float))
+    return np.full((4, 4), np.nan) if T is None else T
 
 
 def make_random_session(

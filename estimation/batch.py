@@ -101,7 +101,7 @@ _SPEC_KEYS = ("job", "params", "axes", "seeds", "repetitions")
 #: trial functions live in :mod:`estimation.trials`.
 TASKS: dict[str, Callable[..., Mapping[str, Any]] | str] = {
     "linear_fit": "calgraph.estimation.trials:linear_fit_trial",
-    "handeye_trial": "calgraph.estimation.trials:handeye_trial",
+    "handeye_trial": "calgraph.estimation.handeye.trials:handeye_trial",
 }
 
 

@@ -37,7 +37,7 @@ from calgraph.estimation.geometry import (
     relative_planar,
 )
 from calgraph.estimation.handeye import HandEyeResult, calibrate
-from calgraph.estimation.handeye_casadi import casadi_handeye
+from calgraph.estimation.handeye.casadi import casadi_handeye
 from calgraph.estimation.job_cluster import log_clusters
 from calgraph.estimation.job_handeye import log_handeye
 from calgraph.estimation.job_mapmerge import log_mapmerge

@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.cli import JobContext
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.handeye import METHODS, RESIDUALS, ROBUST_KERNELS, HandEyeResult, calibrate
-from calgraph.estimation.handeye_linear import LINEAR_METHODS
+from calgraph.estimation.handeye.closed_form import LINEAR_METHODS
+from calgraph.estimation.handeye.data import HandEyeData
 from calgraph.estimation.recording import View
 from calgraph.estimation.state import Calibration, Camera, SharedState
 
@@ -226,7 +226,7 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
     if args.cross_check:
         if result.method != "graph":
             raise InputError("--cross-check compares the graph solution; use --method graph", field="--cross-check")
-        from calgraph.estimation.handeye_casadi import casadi_handeye
+        from calgraph.estimation.handeye.casadi import casadi_handeye
 
         assert result.X_init is not None and result.Y_init is not None
         ctx.log("handeye: cross-checking with CasADi/IPOPT ...")

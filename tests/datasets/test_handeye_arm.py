@@ -17,9 +17,9 @@ from calgraph.datasets.handeye_arm import (
     solve_ik,
     ur5_model,
 )
-from calgraph.datasets.handeye_synth import Chessboard
-from calgraph.datasets.handeye_types import HandEyeSigmas
 from calgraph.estimation.geometry import PinholeCamera, invert_transform, project_points
+from calgraph.estimation.handeye.data import HandEyeSigmas
+from calgraph.perception.chessboard import Chessboard
 
 EXACT = HandEyeSigmas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

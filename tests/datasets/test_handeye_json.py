@@ -11,10 +11,11 @@ import pytest
 
 from calgraph.datasets.handeye_arm import make_arm_session
 from calgraph.datasets.handeye_json import handeye_to_dict, load_handeye_json, save_handeye_json
-from calgraph.datasets.handeye_synth import Chessboard, make_random_session
-from calgraph.datasets.handeye_types import HandEyeData
+from calgraph.datasets.handeye_synth import make_random_session
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import invert_transform
+from calgraph.estimation.handeye.data import HandEyeData
+from calgraph.perception.chessboard import Chessboard
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "datasets" / "examples" / "handeye_example.json"
 

@@ -1,4 +1,4 @@
-"""Real-data loaders: board-ordering canonicalisation, file readers, time association, and the shared sessions."""
+"""Real-data loaders: file readers, image-folder and ChArUco sessions, and the shared sessions."""
 
 from __future__ import annotations
 
@@ -9,23 +9,14 @@ import numpy as np
 import pytest
 
 from calgraph import datasets
-from calgraph.datasets.handeye_check import target_spread
-from calgraph.datasets.handeye_opencv import HAND_EYE_METHODS, opencv_hand_eye
 from calgraph.datasets.handeye_real import (
-    CharucoBoard,
-    _mirror,
-    associate_streams,
-    canonicalise_board_orderings,
-    estimate_time_offset,
-    interpolate_poses,
     load_charuco_session,
     load_image_session,
     read_camera_info,
     read_pose_file,
     read_pose_stream,
 )
-from calgraph.datasets.handeye_synth import Chessboard, make_random_session, sample_views, session_from_views
-from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
+from calgraph.datasets.handeye_synth import sample_views, session_from_views
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import (
     PinholeCamera,
@@ -35,30 +26,11 @@ from calgraph.estimation.geometry import (
     rotation_angle,
     transform_from_rt,
 )
-
-
-def test_canonicalise_restores_flipped_and_mirrored_orderings() -> None:
-    sig = HandEyeSigmas(hand_rot_rad=np.deg2rad(0.05), hand_trans_m=5e-4, pixel_px=0.3)
-    d = make_random_session(15, sigmas=sig, seed=21, measurement="pixels", min_visible_fraction=1.0)
-    board = Chessboard()
-    px = d.pixels.copy()
-    flip = np.zeros(15, dtype=bool)
-    flip[[2, 5, 11]] = True
-    mir = np.zeros(15, dtype=bool)
-    mir[[5, 7]] = True
-    for i in range(15):
-        if mir[i]:
-            px[i] = px[i][_mirror(board)]
-        if flip[i]:
-            px[i] = px[i][::-1]
-    out, C, mirrored, flipped, resid = canonicalise_board_orderings(d.T_base_hand, px, d.K, d.dist, board)
-    np.testing.assert_array_equal(out, d.pixels)  # every station back in the generator's order
-    np.testing.assert_array_equal(mirrored, mir)
-    np.testing.assert_array_equal(flipped, flip)
-    assert np.rad2deg(resid).max() < 0.5
-    C_true = [invert_transform(d.truth.X) @ invert_transform(H) @ d.truth.Y for H in d.truth.T_base_hand]
-    for c, ct in zip(C, C_true, strict=True):
-        assert np.rad2deg(rotation_angle(c[:3, :3].T @ ct[:3, :3])) < 0.5  # PnP of 0.3 px noise
+from calgraph.estimation.handeye.consistency import target_spread
+from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
+from calgraph.estimation.handeye.opencv import HAND_EYE_METHODS, opencv_hand_eye
+from calgraph.estimation.handeye.time_offset import estimate_time_offset
+from calgraph.perception.chessboard import CharucoBoard, Chessboard, canonicalise_board_orderings
 
 
 def test_read_camera_info(tmp_path: Path) -> None:
@@ -93,48 +65,6 @@ def test_read_pose_file(tmp_path: Path) -> None:
         read_pose_file(p)
 
 
-def test_interpolation_is_slerp() -> None:
-    T0 = transform_from_rt(np.eye(3), [0.0, 0.0, 0.0])
-    T1 = transform_from_rt(rotation_about([0, 0, 1], np.pi / 2), [1.0, 2.0, 0.0])
-    P, ok = interpolate_poses([0.0, 1.0], np.stack([T0, T1]), [0.25, 0.5, 1.5], max_gap_s=2.0)
-    assert ok.tolist() == [True, True, False]
-    np.testing.assert_allclose(
-        P[0], transform_from_rt(rotation_about([0, 0, 1], np.pi / 8), [0.25, 0.5, 0]), atol=1e-12
-    )
-    np.testing.assert_allclose(P[1][:3, :3], rotation_about([0, 0, 1], np.pi / 4), atol=1e-12)
-    assert not interpolate_poses([0.0, 1.0], np.stack([T0, T1]), [0.5], max_gap_s=0.5)[1][0]  # gap too large
-
-
-def _trajectory(t: np.ndarray) -> np.ndarray:
-    """A smooth hand trajectory with time-varying angular speed about changing axes."""
-    out = []
-    for s in t:
-        R = rotation_about([0, 0, 1], 0.8 * np.sin(0.9 * s)) @ rotation_about([1, 0, 0], 0.5 * np.sin(1.7 * s + 1))
-        out.append(transform_from_rt(R, [0.3 * np.sin(s), 0.2 * np.cos(0.5 * s), 0.5]))
-    return np.stack(out)
-
-
-def test_time_offset_and_association_recover_a_known_shift() -> None:
-    X = transform_from_rt(rotation_about([1, 1, 0], 0.7), [0.05, -0.02, 0.1])
-    Y = transform_from_rt(rotation_about([0, 0, 1], 0.3), [0.6, 0.0, 0.0])
-    t_hand = np.arange(0.0, 30.0, 0.02)  # 50 Hz
-    H = _trajectory(t_hand)
-    true_offset = 0.037  # the camera clock runs 37 ms behind the hand clock
-    t_cam_true = np.arange(0.5, 29.5, 1 / 30)
-    C = np.stack([invert_transform(X) @ invert_transform(h) @ Y for h in _trajectory(t_cam_true)])  # T_cam_target
-    t_cam = t_cam_true - true_offset
-    est = estimate_time_offset(t_hand, H, t_cam, C)
-    assert est == pytest.approx(true_offset, abs=2e-3)
-    t, Ha, Cb = associate_streams(t_hand, H, t_cam, C, time_offset_s=true_offset)
-    assert len(t) == len(t_cam)
-    for h, c in zip(Ha[::50], Cb[::50], strict=True):  # SLERP at 50 Hz of a smooth motion: sub-mm, sub-0.01 deg
-        E = invert_transform(Y) @ h @ X @ c
-        assert np.rad2deg(rotation_angle(E[:3, :3])) < 0.01 and np.linalg.norm(E[:3, 3]) < 1e-3
-    tn, Hn, _ = associate_streams(t_hand, H, t_cam, C, method="nearest", time_offset_s=true_offset, tolerance_s=0.005)
-    assert 0 < len(tn) < len(t_cam)
-    assert np.all(np.min(np.abs(t_hand[None, :] - tn[:, None]), axis=1) <= 0.005)
-
-
 def test_read_pose_stream_sorts_dedups_and_names_bad_lines(tmp_path: Path) -> None:
     rows = []
     for t, ang in ((2.0, 0.2), (1.0, 0.1), (1.0, 0.9), (3.0, 0.3)):
@@ -153,10 +83,6 @@ def test_read_pose_stream_sorts_dedups_and_names_bad_lines(tmp_path: Path) -> No
     assert ei.value.line == 2
     with pytest.raises(InputError, match="no member"):
         read_pose_stream(zp, "d/none.csv")
-
-
-# ---------------------------------------------------------------------------------------------
-# the shared real data
 
 
 def test_st_handeye_calib_a(shared_datasets: Path) -> None:
@@ -208,10 +134,6 @@ def test_ethz_real_time_offset(shared_datasets: Path) -> None:
     s_auto = target_spread(auto, opencv_hand_eye(auto, "tsai"))
     s_zero = target_spread(zero, opencv_hand_eye(zero, "tsai"))
     assert s_auto.trans_rms_m < s_zero.trans_rms_m  # the estimated offset makes the session more consistent
-
-
-# ---------------------------------------------------------------------------------------------
-# the image pipeline end to end on rendered images (no shared data needed)
 
 
 def _render(board_img: np.ndarray, px_per_m: float, origin_px: float, T_cam_target: np.ndarray, K: np.ndarray):

@@ -9,10 +9,11 @@ import pytest
 from scipy import stats
 
 from calgraph import datasets
-from calgraph.datasets.handeye_synth import Chessboard, make_degenerate_session, make_random_session
-from calgraph.datasets.handeye_types import HandEyeSigmas
+from calgraph.datasets.handeye_synth import make_degenerate_session, make_random_session
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import PinholeCamera, invert_transform, project_points
+from calgraph.estimation.handeye.data import HandEyeSigmas
+from calgraph.perception.chessboard import Chessboard
 
 EXACT = HandEyeSigmas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 

@@ -9,8 +9,8 @@ import numpy as np
 from handeye_sim import make_session
 
 from calgraph.datasets.handeye_json import save_handeye_json
-from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.geometry import invert_transform, so3_exp, transform_from_rt
+from calgraph.estimation.handeye.data import HandEyeData
 from calgraph.estimation.recording import read_entity_rows
 
 

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import invert_transform, rotation_angle, transform_from_rt
+from calgraph.estimation.handeye.data import HandEyeData
 
 __all__ = ["PoseSpread", "predicted_Y", "mean_pose", "pose_spread", "target_spread"]
 

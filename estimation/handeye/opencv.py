@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import invert_transform, transform_from_rt
+from calgraph.estimation.handeye.data import HandEyeData
 
 __all__ = [
     "HAND_EYE_METHODS",

@@ -8,7 +8,7 @@ from handeye_sim import make_session
 
 from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.handeye import calibrate
-from calgraph.estimation.handeye_casadi import casadi_handeye
+from calgraph.estimation.handeye.casadi import casadi_handeye
 
 
 @pytest.mark.parametrize(

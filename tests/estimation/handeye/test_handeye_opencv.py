@@ -1,4 +1,4 @@
-"""OpenCV adapters: OpenCV's solvers recover our X and Y through them; the spread measure."""
+"""OpenCV hand/eye adapters: conventions, shapes and errors."""
 
 from __future__ import annotations
 
@@ -6,18 +6,16 @@ import numpy as np
 import pytest
 
 from calgraph.datasets.handeye_arm import make_arm_session
-from calgraph.datasets.handeye_check import pose_spread, predicted_Y, target_spread
-from calgraph.datasets.handeye_opencv import (
+from calgraph.datasets.handeye_synth import make_random_session
+from calgraph.estimation.errors import InputError
+from calgraph.estimation.handeye.data import HandEyeSigmas
+from calgraph.estimation.handeye.opencv import (
     HAND_EYE_METHODS,
     ROBOT_WORLD_METHODS,
     opencv_hand_eye,
     opencv_robot_world,
     to_opencv_hand_eye,
 )
-from calgraph.datasets.handeye_synth import make_random_session
-from calgraph.datasets.handeye_types import HandEyeSigmas
-from calgraph.estimation.errors import InputError
-from calgraph.estimation.geometry import rotation_about, transform_from_rt
 
 EXACT = HandEyeSigmas(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
@@ -43,17 +41,3 @@ def test_adapter_shapes_and_errors() -> None:
         opencv_hand_eye(make_random_session(5, seed=3, measurement="points"))
     with pytest.raises(InputError, match="unknown OpenCV"):
         opencv_hand_eye(d, "magic")
-
-
-def test_spread_zero_at_truth_and_known_values() -> None:
-    for setup in ("eye_in_hand", "eye_to_hand"):
-        d = make_random_session(8, setup, sigmas=EXACT, seed=4)
-        np.testing.assert_allclose(predicted_Y(d, d.truth.X), np.broadcast_to(d.truth.Y, (8, 4, 4)), atol=1e-12)
-        s = target_spread(d, d.truth.X)
-        assert s.rot_rms_deg < 1e-9 and s.trans_rms_m < 1e-12
-    # symmetric rotations +-a about z and translations +-t along x: RMS = a and t exactly
-    a, t = np.deg2rad(2.0), 0.003
-    T = np.stack([transform_from_rt(rotation_about([0, 0, 1], sg * a), [sg * t, 0.0, 0.0]) for sg in (-1, 1, -1, 1)])
-    s = pose_spread(T)
-    assert s.rot_rms_deg == pytest.approx(2.0, abs=1e-9) and s.trans_rms_m == pytest.approx(t, abs=1e-15)
-    assert s.rot_max_deg == pytest.approx(2.0, abs=1e-9)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from handeye_sim import make_session
 
-from calgraph.datasets.handeye_types import HandEyeSigmas
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import pose_error, so3_exp, so3_log
-from calgraph.estimation.handeye_linear import LINEAR_METHODS, equation_terms, solve_linear
+from calgraph.estimation.handeye.closed_form import LINEAR_METHODS, equation_terms, solve_linear
+from calgraph.estimation.handeye.data import HandEyeSigmas
 
 
 @pytest.mark.parametrize("setup", ["eye_in_hand", "eye_to_hand"])

@@ -1,6 +1,6 @@
 """Seeded hand/eye sessions for the estimator tests, built directly from the model equation.
 
-``Y = A_i X B_i`` (see :mod:`datasets.handeye_types`) with random X, Y and hand poses; noise
+``Y = A_i X B_i`` (see :mod:`calgraph.estimation.handeye.data`) with random X, Y and hand poses; noise
 is a right perturbation ``T_meas = T_true Exp(n)``. The data side's generators live in
 ``datasets/``; this module only makes small inputs with known truth for the estimator tests.
 """
@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas, HandEyeTruth
 from calgraph.estimation.geometry import invert_transform, so3_exp, transform_from_rt
+from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas, HandEyeTruth
 
 FloatArray = NDArray[np.float64]
 

@@ -1,6 +1,6 @@
 """CasADi cross-check of the one-stage hand/eye estimator: the same cost, an independent solver.
 
-The cost is the one :func:`estimation.handeye.build_graph` builds:
+The cost is the one :func:`calgraph.estimation.handeye.graph.build_graph` builds:
 ``sum_i rho(||W_c r_i||^2) + 0.5 * sum_i ||W_h Log(H_meas_i^-1 H_i)||^2`` (``rho`` the square, or
 gtsam's Huber / Cauchy cost), written here
 symbolically with :mod:`estimation.casadi_lie` (gtsam's retraction and Logmap) and minimised
@@ -18,11 +18,11 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.casadi_lie import LeastSquaresResult, minimize, perturbed_pose, pose3_log
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import distortion5, pose_error, transform_from_rt
-from calgraph.estimation.handeye import RESIDUALS, _hand_sigmas, _station_sigmas, _stations
+from calgraph.estimation.handeye.data import HandEyeData
+from calgraph.estimation.handeye.residuals import RESIDUALS, _hand_sigmas, _station_sigmas, _stations
 from calgraph.estimation.robust import casadi_cost
 
 __all__ = ["CrossCheck", "casadi_handeye"]

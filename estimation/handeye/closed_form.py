@@ -26,7 +26,6 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from calgraph.datasets.handeye_types import SETUPS, HandEyeData
 from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import (
     as_transform,
@@ -37,6 +36,7 @@ from calgraph.estimation.geometry import (
     so3_log_batch,
     transform_from_rt,
 )
+from calgraph.estimation.handeye.data import SETUPS, HandEyeData
 
 __all__ = [
     "LINEAR_METHODS",
@@ -55,11 +55,6 @@ FloatArray = NDArray[np.float64]
 
 #: Fewer stations than this cannot determine X (two relative motions with non-parallel axes).
 MIN_STATIONS = 3
-
-
-# ---------------------------------------------------------------------------------------------
-# small SO(3) helpers (numpy, vectorised where it pays)
-# ---------------------------------------------------------------------------------------------
 
 
 # ---------------------------------------------------------------------------------------------

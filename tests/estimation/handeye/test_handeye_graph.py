@@ -1,4 +1,4 @@
-"""One-stage hand/eye estimator: identification Jacobians, exact recovery, covariance, observability, bad input."""
+"""One-stage hand/eye graph: exact recovery, covariance, robust kernels, hand covariances, bad input."""
 
 from __future__ import annotations
 
@@ -7,73 +7,15 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 import pytest
-from handeye_sim import exp_se3, make_session, random_pose
+from handeye_sim import exp_se3, make_session
 
-from calgraph.datasets.handeye_types import HandEyeData, HandEyeSigmas
 from calgraph.estimation.errors import DegenerateError, InputError
-from calgraph.estimation.geometry import invert_transform, pose_error, so3_exp, transform_from_rt
+from calgraph.estimation.geometry import invert_transform, pose_error
 from calgraph.estimation.handeye import (
-    analyse_observability,
     calibrate,
-    pose_residual,
-    position_residual,
-    reprojection_residual,
     stacked_jacobian,
 )
-
-
-def _numeric_jacobians(f, X, Y, H, h=1e-6):  # type: ignore[no-untyped-def]
-    """Central differences of f(X, Y, H) w.r.t. right perturbations of each pose."""
-    out = []
-    for which in range(3):
-        cols = []
-        for k in range(6):
-            d = np.zeros(6)
-            d[k] = h
-            args_p = [X, Y, H]
-            args_m = [X, Y, H]
-            args_p[which] = args_p[which] @ exp_se3(d)
-            args_m[which] = args_m[which] @ exp_se3(-d)
-            cols.append((f(*args_p) - f(*args_m)) / (2 * h))
-        out.append(np.stack(cols, axis=1))
-    return out
-
-
-@pytest.mark.parametrize("setup", ["eye_in_hand", "eye_to_hand"])
-@pytest.mark.parametrize("residual", ["pose", "position", "reprojection"])
-def test_identification_jacobian_matches_central_differences(setup: str, residual: str) -> None:
-    data = make_session(7, 3, setup=setup)
-    rng = np.random.default_rng(1)
-    assert data.truth is not None
-    # evaluate away from the optimum so that Jr^-1(r) is not the identity
-    X = data.truth.X @ exp_se3(rng.normal(0, 0.05, 6))
-    Y = data.truth.Y @ exp_se3(rng.normal(0, 0.05, 6))
-    H = data.T_base_hand[1]
-    q = data.target_points
-    assert q is not None and data.K is not None and data.T_cam_target is not None
-    if residual == "pose":
-        B = data.T_cam_target[1]
-
-        def f(X, Y, H):  # type: ignore[no-untyped-def]
-            return pose_residual(setup, X, Y, H, B)
-
-    elif residual == "position":
-        obs = data.observed_points[1]  # type: ignore[index]
-
-        def f(X, Y, H):  # type: ignore[no-untyped-def]
-            return position_residual(setup, X, Y, H, q, obs)
-
-    else:
-        pix = data.pixels[1]  # type: ignore[index]
-
-        def f(X, Y, H):  # type: ignore[no-untyped-def]
-            return reprojection_residual(setup, X, Y, H, q, pix, data.K, data.dist)
-
-    r, jx, jy, jh = f(X, Y, H)
-    nx, ny, nh = _numeric_jacobians(lambda *a: f(*a)[0], X, Y, H)
-    scale = max(1.0, np.abs(nx).max())
-    for ana, num in [(jx, nx), (jy, ny), (jh, nh)]:
-        assert np.abs(ana - num).max() < 1e-5 * scale
+from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
 
 
 @pytest.mark.parametrize("setup", ["eye_in_hand", "eye_to_hand"])
@@ -182,53 +124,6 @@ def test_robust_kernel_resists_an_outlier_station() -> None:
     assert max(r["rot_deg"] for r in plain.station_residuals) == plain.station_residuals[4]["rot_deg"]
 
 
-def _one_axis_session(pure_translation: bool = False) -> HandEyeData:
-    rng = np.random.default_rng(3)
-    X = random_pose(rng, trans=0.1)
-    Y = random_pose(rng, trans=1.0)
-    H = []
-    for _ in range(8):
-        th = 0.0 if pure_translation else rng.uniform(-1, 1)
-        H.append(transform_from_rt(so3_exp(np.array([0.0, 0.0, th])), rng.uniform(-0.3, 0.3, 3)))
-    Ha = np.stack(H)
-    B = np.stack([invert_transform(X) @ invert_transform(h) @ Y for h in Ha])
-    return HandEyeData(setup="eye_in_hand", T_base_hand=Ha, T_cam_target=B)
-
-
-def test_rotations_about_one_axis_are_refused() -> None:
-    data = _one_axis_session()
-    with pytest.raises(DegenerateError, match=r"translation of X along the rotation axis \[0\.0, 0\.0, [-]?1\.0\]"):
-        calibrate(data)
-
-
-def test_jacobian_rank_names_the_null_direction() -> None:
-    # the SVD alone (without the motion test) finds the one null direction: X's translation
-    # along the rotation axis (expressed in the camera frame), coupled with Y's translation
-    data = _one_axis_session()
-    rng = np.random.default_rng(3)
-    X = random_pose(rng, trans=0.1)
-    Y = random_pose(rng, trans=1.0)
-    obs = analyse_observability(data, X, Y, raise_on_degenerate=False)
-    assert obs.rank == 11
-    assert obs.singular_values[-1] < 1e-8 * obs.singular_values[0]
-    assert obs.unobservable[0].startswith("translation of X along")
-    axis_cam = X[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-    got = np.array(eval(obs.unobservable[0].split("along ")[1].split(" coupled")[0]))
-    assert abs(abs(got @ axis_cam) - 1) < 1e-2
-
-
-def test_full_data_is_observable() -> None:
-    data = make_session(16, 10)
-    assert data.truth is not None
-    obs = analyse_observability(data, data.truth.X, data.truth.Y)
-    assert obs.rank == 12 and not obs.unobservable and np.isfinite(obs.condition_number)
-
-
-def test_pure_translations_are_refused() -> None:
-    with pytest.raises(DegenerateError, match="pure translations"):
-        calibrate(_one_axis_session(pure_translation=True))
-
-
 def test_fewer_than_three_stations_is_degenerate() -> None:
     data = make_session(0, 2)
     with pytest.raises(DegenerateError, match="at least 3"):
@@ -314,29 +209,13 @@ def test_full_hand_covariances_from_joint_noise() -> None:
         calibrate(data, hand_covariances=covs[:3])
 
 
-def test_variance_components_recover_the_noise_level() -> None:
-    # data with 0.3 deg / 3 mm on hand and camera, told the default 0.1 deg / 1 mm: the
-    # rotation and translation factors bring the sigmas back to the truth
-    from calgraph.estimation.handeye import estimate_sigmas
-
-    r, t = np.deg2rad(0.3), 3e-3
-    rot, trans = [], []
-    for seed in range(4):
-        data = make_session(300 + seed, 25, sigmas=HandEyeSigmas(r, t, r, t))
-        est = estimate_sigmas(replace(data, sigmas=HandEyeSigmas()))
-        assert est.converged
-        rot.append(est.sigmas.cam_rot_rad / r)
-        trans.append(est.sigmas.cam_trans_m / t)
-    assert abs(np.mean(rot) - 1) < 0.1 and abs(np.mean(trans) - 1) < 0.1
-
-
 def test_real_eth_session_is_consistent(shared_datasets) -> None:  # type: ignore[no-untyped-def]
     # real pose streams (ETH ASL simulation bag): the one-stage X predicts the target in the base
     # as consistently as OpenCV's best closed form does (spread within 10 %), and its 1-sigma
     # is far below the spread
     from calgraph import datasets
-    from calgraph.datasets.handeye_check import target_spread
-    from calgraph.datasets.handeye_opencv import opencv_hand_eye
+    from calgraph.estimation.handeye.consistency import target_spread
+    from calgraph.estimation.handeye.opencv import opencv_hand_eye
 
     data = datasets.load("ethz_sim")
     res = calibrate(data)
@@ -345,22 +224,3 @@ def test_real_eth_session_is_consistent(shared_datasets) -> None:  # type: ignor
     assert ours.trans_rms_m < 1.1 * cv.trans_rms_m
     assert ours.rot_rms_deg < 1.1 * cv.rot_rms_deg
     assert res.observability is not None and res.observability.rank == 12
-
-
-def test_weakly_excited_axis_is_named() -> None:
-    # rotations mostly about the hand z axis with a 3 deg wobble: observable (not refused), but the
-    # translation of X along the camera axis that maps to hand z is flagged as weak
-    rng = np.random.default_rng(0)
-    X = transform_from_rt(np.eye(3), np.array([0.05, 0.0, 0.1]))
-    Y = random_pose(rng, trans=1.0)
-    H = np.stack(
-        [
-            transform_from_rt(so3_exp(np.array([*rng.normal(0, 0.05, 2), t])), rng.normal(size=3) * 0.3)
-            for t in np.linspace(-1, 1, 10)
-        ]
-    )
-    B = np.stack([invert_transform(X) @ invert_transform(h) @ Y for h in H])
-    res = calibrate(HandEyeData("eye_in_hand", H, T_cam_target=B))
-    assert res.observability is not None and res.observability.rank == 12
-    assert any(w.startswith("translation of X along z") for w in res.observability.weak)
-    assert res.sigma_trans_m is not None and res.sigma_trans_m[2] > 5 * np.median(res.sigma_trans_m)

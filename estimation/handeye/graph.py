@@ -1,0 +1,397 @@
+"""The one-stage hand/eye factor graph: initial guess, graph build, solve, covariance (:func:`calibrate`).
+
+The model, the three residuals and their identification Jacobians are in
+:mod:`calgraph.estimation.handeye.residuals`; unknowns are ``X``, ``Y`` and, with errors in variables
+(the default), every true hand pose, each tied to its measured value by a prior.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from calgraph.estimation.errors import DegenerateError, InputError
+from calgraph.estimation.geometry import distortion5, invert_transform, transform_from_rt, twist_from_transform
+from calgraph.estimation.handeye.closed_form import LINEAR_METHODS, check_handeye_data, solve_linear
+from calgraph.estimation.handeye.data import HandEyeData
+from calgraph.estimation.handeye.observability import Observability, analyse_observability
+from calgraph.estimation.handeye.residuals import (
+    RESIDUALS,
+    _hand_sigmas,
+    _pose_residual_gtsam,
+    _Station,
+    _station_eval,
+    _station_sigmas,
+    _stations,
+)
+from calgraph.estimation.robust import check_kernel, robust_noise
+from calgraph.estimation.solve import optimize
+
+__all__ = [
+    "ROBUST_KERNELS",
+    "METHODS",
+    "HandEyeResult",
+    "camera_poses_from_points",
+    "initial_guess",
+    "build_graph",
+    "calibrate",
+    "station_residuals",
+    "X_KEY",
+    "Y_KEY",
+    "hand_key",
+]
+
+FloatArray = NDArray[np.float64]
+
+ROBUST_KERNELS = ("huber", "cauchy")
+METHODS = ("graph", *LINEAR_METHODS)
+
+X_KEY = gtsam.symbol("x", 0)
+Y_KEY = gtsam.symbol("y", 0)
+
+
+def hand_key(i: int) -> int:
+    """gtsam key of the true hand pose of station ``i``."""
+    return int(gtsam.symbol("h", i))
+
+
+# ---------------------------------------------------------------------------------------------
+# initial guess
+# ---------------------------------------------------------------------------------------------
+def camera_poses_from_points(data: HandEyeData, residual: str) -> FloatArray:
+    """Per-station ``T_cam_target`` (N, 4, 4) from points (Kabsch) or pixels (OpenCV PnP), for the initial guess."""
+    from calgraph.estimation.alignment import umeyama
+
+    out = []
+    for st in _stations(data, residual):
+        assert st.q is not None and st.obs is not None
+        if residual == "position":
+            al = umeyama(st.obs, st.q)  # maps target points onto camera-frame points
+            out.append(np.asarray(al.T_a_b, dtype=float))
+        else:
+            import cv2
+
+            assert data.K is not None
+            ok, rvec, tvec = cv2.solvePnP(
+                st.q.astype(np.float64),
+                st.obs.astype(np.float64),
+                np.asarray(data.K, dtype=float),
+                distortion5(data.dist),
+                flags=cv2.SOLVEPNP_ITERATIVE,
+            )
+            if not ok:
+                raise DegenerateError("camera pose", "OpenCV solvePnP failed on a station")
+            R, _ = cv2.Rodrigues(rvec)
+            out.append(transform_from_rt(R, tvec.reshape(3)))
+    return np.stack(out)
+
+
+def initial_guess(
+    data: HandEyeData, residual: str = "pose", method: str = "axyb", *, check: bool = True
+) -> tuple[FloatArray, FloatArray]:
+    """Closed-form ``(X, Y)`` to start the graph from (camera poses from points/pixels first if needed).
+
+    ``check=False`` skips re-validating data that :func:`calibrate` has already checked.
+    """
+    if residual != "pose":
+        from dataclasses import replace
+
+        data = replace(data, T_cam_target=camera_poses_from_points(data, residual))
+    return solve_linear(data, method, check=check or residual != "pose")
+
+
+# ---------------------------------------------------------------------------------------------
+# the graph
+# ---------------------------------------------------------------------------------------------
+def _noise(sigmas: FloatArray, robust: str | None, robust_k: float | None) -> Any:
+    base = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigmas, dtype=float))
+    return robust_noise(base, check_kernel(robust, ROBUST_KERNELS), robust_k)
+
+
+def _make_factor(data: HandEyeData, st: _Station, i: int, noise: Any, hand_fixed: FloatArray | None) -> Any:
+    if hand_fixed is None:
+        keys = [X_KEY, Y_KEY, hand_key(i)]
+    else:
+        keys = [X_KEY, Y_KEY]
+
+    if st.kind == "pose":
+        assert st.B_meas is not None
+        Bm_inv = gtsam.Pose3(st.B_meas).inverse()
+        Hf = None if hand_fixed is None else gtsam.Pose3(hand_fixed)
+        setup = data.setup
+
+        def pose_error(this: Any, values: Any, jac: Any) -> FloatArray:
+            H = Hf if Hf is not None else values.atPose3(keys[2])
+            out = _pose_residual_gtsam(setup, values.atPose3(X_KEY), values.atPose3(Y_KEY), H, Bm_inv, jac is not None)
+            if jac is not None:
+                jac[0] = out[1]
+                jac[1] = out[2]
+                if Hf is None:
+                    jac[2] = out[3]
+            return out[0]
+
+        return gtsam.CustomFactor(noise, keys, pose_error)
+
+    def error(this: Any, values: Any, jac: Any) -> FloatArray:
+        X = values.atPose3(X_KEY).matrix()
+        Y = values.atPose3(Y_KEY).matrix()
+        H = hand_fixed if hand_fixed is not None else values.atPose3(hand_key(i)).matrix()
+        r, jx, jy, jh = _station_eval(data, st, X, Y, H, jac is not None)
+        if jac is not None:
+            jac[0] = jx
+            jac[1] = jy
+            if hand_fixed is None:
+                jac[2] = jh
+        return r
+
+    return gtsam.CustomFactor(noise, keys, error)
+
+
+def _check_hand_covariances(data: HandEyeData, covs: FloatArray | None) -> FloatArray | None:
+    if covs is None:
+        return None
+    C = np.asarray(covs, dtype=float)
+    if C.shape != (data.n_stations, 6, 6) or not np.all(np.isfinite(C)):
+        raise InputError(
+            f"hand covariances must be finite ({data.n_stations}, 6, 6), got {C.shape}", field="hand_covariances"
+        )
+    for i, c in enumerate(C):
+        if np.abs(c - c.T).max() > 1e-12 * max(np.abs(c).max(), 1e-300) or np.linalg.eigvalsh(c).min() <= 0:
+            raise InputError(f"hand covariance {i} is not symmetric positive definite", field="hand_covariances")
+    return C
+
+
+def build_graph(
+    data: HandEyeData,
+    X0: FloatArray,
+    Y0: FloatArray,
+    *,
+    residual: str = "pose",
+    robust: str | None = None,
+    robust_k: float | None = None,
+    errors_in_variables: bool = True,
+    hand_covariances: FloatArray | None = None,
+) -> tuple[Any, Any]:
+    """The factor graph and initial values: X, Y (and hand poses with priors when ``errors_in_variables``).
+
+    ``hand_covariances`` (N, 6, 6), optional: full covariance of each hand pose error (rotation
+    first, hand frame, right perturbation), e.g. joint noise through the arm's Jacobian; the
+    isotropic ``data.sigmas.hand_*`` are used when None.
+    """
+    hand_covs = _check_hand_covariances(data, hand_covariances)
+    graph = gtsam.NonlinearFactorGraph()
+    initial = gtsam.Values()
+    initial.insert(X_KEY, gtsam.Pose3(X0))
+    initial.insert(Y_KEY, gtsam.Pose3(Y0))
+    H = np.asarray(data.T_base_hand, dtype=float)
+    hand_noise = gtsam.noiseModel.Diagonal.Sigmas(_hand_sigmas(data))
+    for i, st in enumerate(_stations(data, residual)):
+        noise = _noise(_station_sigmas(data, st), robust, robust_k)
+        if errors_in_variables:
+            initial.insert(hand_key(i), gtsam.Pose3(H[i]))
+            hn = hand_noise if hand_covs is None else gtsam.noiseModel.Gaussian.Covariance(hand_covs[i])
+            graph.add(gtsam.PriorFactorPose3(hand_key(i), gtsam.Pose3(H[i]), hn))
+            graph.add(_make_factor(data, st, i, noise, None))
+        else:
+            graph.add(_make_factor(data, st, i, noise, H[i]))
+    return graph, initial
+
+
+# ---------------------------------------------------------------------------------------------
+# the estimator
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class HandEyeResult:
+    """A calibration: ``X``, ``Y`` (4, 4) with 6x6 covariances (rotation first, rad and m, right
+    perturbation); 1-sigma per axis; per-station residuals; solver statistics.
+
+    ``station_residuals`` is a list of dicts per station: for the pose residual ``rot_deg`` and
+    ``trans_mm`` of ``B_meas^-1 B_pred`` with the *measured* hand pose; for points ``rms_mm``, for
+    pixels ``rms_px``; and ``chi2``, the station's whitened squared residual at the solution
+    (station factor plus hand prior), large for outlier stations.
+    """
+
+    X: FloatArray
+    Y: FloatArray
+    method: str
+    residual: str
+    setup: str
+    cov_X: FloatArray | None = None
+    cov_Y: FloatArray | None = None
+    iterations: int = 0
+    initial_cost: float = float("nan")
+    final_cost: float = float("nan")
+    costs: list[float] = field(default_factory=list)
+    station_residuals: list[dict[str, float]] = field(default_factory=list)
+    T_base_hand: FloatArray | None = None
+    X_init: FloatArray | None = None
+    Y_init: FloatArray | None = None
+    observability: Observability | None = None
+    time_s: float = 0.0
+    solve_time_s: float = 0.0
+
+    @property
+    def sigma_rot_deg(self) -> FloatArray | None:
+        """1-sigma rotation of X about its own x, y, z axes, degrees (3,)."""
+        return None if self.cov_X is None else np.degrees(np.sqrt(np.diag(self.cov_X)[:3]))
+
+    @property
+    def sigma_trans_m(self) -> FloatArray | None:
+        """1-sigma translation of X along its own x, y, z axes, metres (3,)."""
+        return None if self.cov_X is None else np.sqrt(np.diag(self.cov_X)[3:])
+
+    @property
+    def sigma_rot_deg_Y(self) -> FloatArray | None:
+        return None if self.cov_Y is None else np.degrees(np.sqrt(np.diag(self.cov_Y)[:3]))
+
+    @property
+    def sigma_trans_m_Y(self) -> FloatArray | None:
+        return None if self.cov_Y is None else np.sqrt(np.diag(self.cov_Y)[3:])
+
+
+def station_residuals(
+    data: HandEyeData, X: FloatArray, Y: FloatArray, residual: str, T_base_hand_est: FloatArray | None = None
+) -> list[dict[str, float]]:
+    """Per-station residual summary at ``(X, Y)`` (see :class:`HandEyeResult`)."""
+    H = np.asarray(data.T_base_hand, dtype=float)
+    out = []
+    hs = _hand_sigmas(data)
+    for i, st in enumerate(_stations(data, residual)):
+        r, *_ = _station_eval(data, st, X, Y, H[i], False)
+        row: dict[str, float] = {}
+        if residual == "pose":
+            row["rot_deg"] = float(np.degrees(np.linalg.norm(r[:3])))
+            row["trans_mm"] = float(1e3 * np.linalg.norm(r[3:]))
+        elif residual == "position":
+            row["rms_mm"] = float(1e3 * np.sqrt(np.mean(r.reshape(-1, 3) ** 2) * 3))
+        else:
+            row["rms_px"] = float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2))
+        Hi = H[i] if T_base_hand_est is None else T_base_hand_est[i]
+        r2, *_ = _station_eval(data, st, X, Y, Hi, False)
+        chi2 = float(np.sum((r2 / _station_sigmas(data, st)) ** 2))
+        if T_base_hand_est is not None:
+            chi2 += float(np.sum((twist_from_transform(invert_transform(H[i]) @ Hi) / hs) ** 2))
+        row["chi2"] = chi2
+        out.append(row)
+    return out
+
+
+def calibrate(
+    data: HandEyeData,
+    *,
+    method: str = "graph",
+    residual: str = "pose",
+    robust: str | None = None,
+    robust_k: float | None = None,
+    errors_in_variables: bool = True,
+    hand_covariances: FloatArray | None = None,
+    init: str = "axyb",
+    optimizer: str = "lm",
+    max_iterations: int = 100,
+    covariance: bool = True,
+    check_observability: bool = True,
+    on_iteration: Callable[[int, float, float], None] | None = None,
+) -> HandEyeResult:
+    """Calibrate X (and Y) from a session.
+
+    Parameters
+    ----------
+    data
+        The session (:class:`calgraph.estimation.handeye.data.HandEyeData`).
+    method
+        ``"graph"`` (one-stage factor graph, the default) or a closed form
+        (``"tsai"``, ``"park"``, ``"daniilidis"``, ``"axyb"``).
+    residual
+        ``"pose"``, ``"position"`` or ``"reprojection"`` (graph only; closed forms need poses,
+        which are then computed per station from points or pixels).
+    robust, robust_k
+        Optional ``"huber"`` / ``"cauchy"`` kernel on each station's whitened residual, and its
+        threshold (default 1.345 / 2.3849, in sigmas).
+    errors_in_variables
+        Keep each true hand pose as a variable with a prior at its measured value (maximum
+        likelihood when the hand poses are noisy). False fixes the hand poses.
+    hand_covariances
+        Optional (N, 6, 6) covariance of each hand pose (see :func:`build_graph`).
+    init
+        Closed form used for the initial guess.
+    covariance
+        Compute the marginal covariances of X and Y (gtsam.Marginals; graph only: the closed
+        forms report none).
+    check_observability
+        Run :func:`analyse_observability` first and refuse degenerate problems.
+
+    Raises
+    ------
+    InputError, DegenerateError, SolverError
+    """
+    t0 = time.perf_counter()
+    if residual not in RESIDUALS:
+        raise InputError(f"unknown residual {residual!r}; expected one of {RESIDUALS}", field="--residual")
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; expected one of {METHODS}", field="--method")
+    check_handeye_data(data, need=residual)
+    X0, Y0 = initial_guess(data, residual, init if method == "graph" else method, check=False)
+    obs = analyse_observability(data, X0, Y0, residual) if check_observability else None
+    if method != "graph":
+        # a closed form has no likelihood of its own: no covariance is claimed for it
+        return HandEyeResult(
+            X=X0,
+            Y=Y0,
+            method=method,
+            residual=residual,
+            setup=data.setup,
+            station_residuals=station_residuals(data, X0, Y0, residual),
+            X_init=X0,
+            Y_init=Y0,
+            observability=obs,
+            time_s=time.perf_counter() - t0,
+        )
+    graph, initial = build_graph(
+        data,
+        X0,
+        Y0,
+        residual=residual,
+        robust=robust,
+        robust_k=robust_k,
+        errors_in_variables=errors_in_variables,
+        hand_covariances=hand_covariances,
+    )
+    sol = optimize(graph, initial, method=optimizer, max_iterations=max_iterations, on_iteration=on_iteration)
+    v = sol.values
+    X = v.atPose3(X_KEY).matrix()
+    Y = v.atPose3(Y_KEY).matrix()
+    Hest = None
+    if errors_in_variables:
+        Hest = np.stack([v.atPose3(hand_key(i)).matrix() for i in range(data.n_stations)])
+    cov_X: FloatArray | None = None
+    cov_Y: FloatArray | None = None
+    if covariance:
+        marg = gtsam.Marginals(graph, v)
+        cov_X = np.asarray(marg.marginalCovariance(X_KEY))
+        cov_Y = np.asarray(marg.marginalCovariance(Y_KEY))
+    return HandEyeResult(
+        X=X,
+        Y=Y,
+        method="graph",
+        residual=residual,
+        setup=data.setup,
+        cov_X=cov_X,
+        cov_Y=cov_Y,
+        iterations=sol.iterations,
+        initial_cost=sol.initial_error,
+        final_cost=sol.final_error,
+        costs=sol.costs,
+        station_residuals=station_residuals(data, X, Y, residual, Hest),
+        T_base_hand=Hest,
+        X_init=X0,
+        Y_init=Y0,
+        observability=obs,
+        time_s=time.perf_counter() - t0,
+        solve_time_s=sol.time_s,
+    )

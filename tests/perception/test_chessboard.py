@@ -1,0 +1,37 @@
+"""Chessboard corner ordering: flipped and mirrored detections are canonicalised."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calgraph.datasets.handeye_synth import make_random_session
+from calgraph.estimation.geometry import (
+    invert_transform,
+    rotation_angle,
+)
+from calgraph.estimation.handeye.data import HandEyeSigmas
+from calgraph.perception.chessboard import Chessboard, _mirror, canonicalise_board_orderings
+
+
+def test_canonicalise_restores_flipped_and_mirrored_orderings() -> None:
+    sig = HandEyeSigmas(hand_rot_rad=np.deg2rad(0.05), hand_trans_m=5e-4, pixel_px=0.3)
+    d = make_random_session(15, sigmas=sig, seed=21, measurement="pixels", min_visible_fraction=1.0)
+    board = Chessboard()
+    px = d.pixels.copy()
+    flip = np.zeros(15, dtype=bool)
+    flip[[2, 5, 11]] = True
+    mir = np.zeros(15, dtype=bool)
+    mir[[5, 7]] = True
+    for i in range(15):
+        if mir[i]:
+            px[i] = px[i][_mirror(board)]
+        if flip[i]:
+            px[i] = px[i][::-1]
+    out, C, mirrored, flipped, resid = canonicalise_board_orderings(d.T_base_hand, px, d.K, d.dist, board)
+    np.testing.assert_array_equal(out, d.pixels)  # every station back in the generator's order
+    np.testing.assert_array_equal(mirrored, mir)
+    np.testing.assert_array_equal(flipped, flip)
+    assert np.rad2deg(resid).max() < 0.5
+    C_true = [invert_transform(d.truth.X) @ invert_transform(H) @ d.truth.Y for H in d.truth.T_base_hand]
+    for c, ct in zip(C, C_true, strict=True):
+        assert np.rad2deg(rotation_angle(c[:3, :3].T @ ct[:3, :3])) < 0.5  # PnP of 0.3 px noise
