@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from calgraph.estimation.geometry import invert_transform, so3_exp, transform_from_rt
+from calgraph.estimation.geometry import invert_transform, so3_exp, transform_from_rt, transform_from_twist
 from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas, HandEyeTruth
 
 FloatArray = NDArray[np.float64]
@@ -18,9 +18,7 @@ FloatArray = NDArray[np.float64]
 
 def exp_se3(xi: FloatArray) -> FloatArray:
     """(4, 4) exponential of a 6-vector (rotation first), as gtsam's Pose3.Expmap."""
-    import gtsam
-
-    return np.asarray(gtsam.Pose3.Expmap(np.asarray(xi, dtype=float)).matrix())
+    return transform_from_twist(xi)
 
 
 def random_pose(rng: np.random.Generator, rot: float = np.pi, trans: float = 0.5) -> FloatArray:

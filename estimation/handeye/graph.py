@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.estimation.errors import DegenerateError, InputError
-from calgraph.estimation.geometry import distortion5, invert_transform, transform_from_rt, twist_from_transform
+from calgraph.estimation.geometry import distortion5, invert_transform, twist_from_transform
 from calgraph.estimation.handeye.closed_form import LINEAR_METHODS, check_handeye_data, solve_linear
 from calgraph.estimation.handeye.data import HandEyeData
 from calgraph.estimation.handeye.observability import Observability, analyse_observability
@@ -75,20 +75,18 @@ def camera_poses_from_points(data: HandEyeData, residual: str) -> FloatArray:
             al = umeyama(st.obs, st.q)  # maps target points onto camera-frame points
             out.append(np.asarray(al.T_a_b, dtype=float))
         else:
-            import cv2
+            from calgraph.perception.chessboard import solve_pnp
 
             assert data.K is not None
-            ok, rvec, tvec = cv2.solvePnP(
+            T = solve_pnp(
                 st.q.astype(np.float64),
                 st.obs.astype(np.float64),
                 np.asarray(data.K, dtype=float),
                 distortion5(data.dist),
-                flags=cv2.SOLVEPNP_ITERATIVE,
             )
-            if not ok:
+            if T is None:
                 raise DegenerateError("camera pose", "OpenCV solvePnP failed on a station")
-            R, _ = cv2.Rodrigues(rvec)
-            out.append(transform_from_rt(R, tvec.reshape(3)))
+            out.append(T)
     return np.stack(out)
 
 

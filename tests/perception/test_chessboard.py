@@ -1,16 +1,22 @@
-"""Chessboard corner ordering: flipped and mirrored detections are canonicalised."""
+"""Chessboard corner ordering (flipped and mirrored detections are canonicalised) and board pose by PnP."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from calgraph.datasets.handeye_synth import make_random_session
+from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import (
+    PinholeCamera,
     invert_transform,
+    project_points,
+    rotation_about,
     rotation_angle,
+    transform_from_rt,
 )
 from calgraph.estimation.handeye.data import HandEyeSigmas
-from calgraph.perception.chessboard import Chessboard, _mirror, canonicalise_board_orderings
+from calgraph.perception.chessboard import Chessboard, _mirror, canonicalise_board_orderings, pnp_pose, solve_pnp
 
 
 def test_canonicalise_restores_flipped_and_mirrored_orderings() -> None:
@@ -35,3 +41,21 @@ def test_canonicalise_restores_flipped_and_mirrored_orderings() -> None:
     C_true = [invert_transform(d.truth.X) @ invert_transform(H) @ d.truth.Y for H in d.truth.T_base_hand]
     for c, ct in zip(C, C_true, strict=True):
         assert np.rad2deg(rotation_angle(c[:3, :3].T @ ct[:3, :3])) < 0.5  # PnP of 0.3 px noise
+
+
+def test_solve_pnp_recovers_an_exact_pose_and_refuses_fewer_than_four_points() -> None:
+    cam = PinholeCamera()
+    board = Chessboard()
+    T = transform_from_rt(rotation_about([1.0, 0.2, 0.0], 0.4), np.array([-0.05, -0.08, 0.5]))
+    p_cam = (T @ np.c_[board.points, np.ones(len(board.points))].T).T[:, :3]
+    px = project_points(p_cam, cam.K, cam.dist)
+    px[:7] = np.nan  # unseen corners are left out
+    got = solve_pnp(board.points, px, cam.K, np.asarray(cam.dist, dtype=float))
+    assert got is not None and np.abs(got - T).max() < 1e-6
+    T2, rms = pnp_pose(board.points, px, cam.K, cam.dist)
+    assert np.array_equal(T2, got) and rms < 1e-6
+    few = np.full_like(px, np.nan)
+    few[:3] = px[10:13]
+    assert solve_pnp(board.points, few, cam.K, np.asarray(cam.dist, dtype=float)) is None
+    with pytest.raises(InputError, match="PnP needs >= 4 points, got 3"):
+        pnp_pose(board.points, few, cam.K, cam.dist)
