@@ -35,7 +35,13 @@ from numpy.typing import ArrayLike, NDArray
 from calgraph.datasets.handeye_synth import DEFAULT_CAMERA, _check_setup, sample_views, session_from_views
 from calgraph.datasets.registry import DatasetInfo, register
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.geometry import PinholeCamera, invert_transform, rotation_about, transform_from_rt
+from calgraph.estimation.geometry import (
+    PinholeCamera,
+    invert_transform,
+    rotation_about,
+    rotation_angles,
+    transform_from_rt,
+)
 from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
 from calgraph.perception.chessboard import DEFAULT_BOARD, Chessboard
 
@@ -280,8 +286,7 @@ def make_arm_session(
     for _ in range(max_tries):
         view = sample_views(1, rng, board=board, camera=camera)[0]
         if kept:  # keep consecutive stations 15-60 deg apart, as the random generator does
-            c = (np.trace(kept[-1][:3, :3].T @ view[:3, :3]) - 1) / 2
-            if not np.deg2rad(15) <= np.arccos(np.clip(c, -1, 1)) <= np.deg2rad(60):
+            if not np.deg2rad(15) <= rotation_angles(kept[-1][:3, :3].T @ view[:3, :3]) <= np.deg2rad(60):
                 continue
         C = invert_transform(view)
         H = Y_ @ view @ iX if setup == "eye_in_hand" else X_ @ C @ iY

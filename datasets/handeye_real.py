@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.registry import DatasetInfo, register, shared_dir
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.geometry import as_transform, invert_transform, matrices_from_quat_xyzw, rotation_angles
+from calgraph.estimation.geometry import as_transform, invert_transform, matrices_from_quat_xyzw
 from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
 from calgraph.estimation.handeye.time_offset import associate_streams, estimate_time_offset
 from calgraph.perception.chessboard import (
@@ -50,6 +50,7 @@ from calgraph.perception.chessboard import (
     canonicalise_board_orderings,
     detect_charuco,
     detect_chessboard,
+    motion_angle_residuals,
     pnp_pose,
 )
 
@@ -303,15 +304,7 @@ def load_charuco_session(
     pts = board.points
     poses = [pnp_pose(pts, p, cam.K, cam.dist) for p in px]
     C = np.stack([c for c, _ in poses])
-    a_hand = np.array([[rotation_angles(H[i, :3, :3].T @ H[j, :3, :3]) for j in range(len(H))] for i in range(len(H))])
-    resid = np.array(
-        [
-            np.median(
-                [abs(rotation_angles(C[i, :3, :3] @ C[j, :3, :3].T) - a_hand[i, j]) for i in range(len(H)) if i != j]
-            )
-            for j in range(len(H))
-        ]
-    )
+    resid = motion_angle_residuals(H, C)
     data = HandEyeData(
         setup=setup,
         T_base_hand=H,

@@ -37,6 +37,7 @@ __all__ = [
     "solve_pnp",
     "pnp_pose",
     "canonicalise_board_orderings",
+    "motion_angle_residuals",
     "CharucoBoard",
     "detect_charuco",
 ]
@@ -209,7 +210,7 @@ def canonicalise_board_orderings(
             T, _ = pnp_pose(pts, px[i], K, dist)
         C[i] = T
     # 180 deg ambiguity: flipping station j turns its camera rotation by Rz(pi) in the target frame
-    a_hand = np.array([[rotation_angles(H[i, :3, :3].T @ H[j, :3, :3]) for j in range(n)] for i in range(n)])
+    a_hand = _hand_angles(H)
     Rz = np.diag([-1.0, -1.0, 1.0])
 
     def cam_angle(i: int, si: bool, j: int, sj: bool) -> float:
@@ -240,13 +241,36 @@ def canonicalise_board_orderings(
     for k in np.flatnonzero(flips):
         px[k] = px[k][::-1]
         C[k], _ = pnp_pose(pts, px[k], K, dist)
-    resid = np.array(
+    return px, C, mirrored, flips, _angle_residuals(a_hand, C)
+
+
+def _hand_angles(H: FloatArray) -> FloatArray:
+    """(N, N) rotation angles (rad) of the relative hand motions ``R_i^T R_j``."""
+    n = len(H)
+    return np.array([[rotation_angles(H[i, :3, :3].T @ H[j, :3, :3]) for j in range(n)] for i in range(n)])
+
+
+def _angle_residuals(a_hand: FloatArray, C: FloatArray) -> FloatArray:
+    """(N,) per station: median over the others of |angle(hand motion) - angle(camera motion)| (rad)."""
+    n = len(C)
+    return np.array(
         [
             np.median([abs(rotation_angles(C[i, :3, :3] @ C[j, :3, :3].T) - a_hand[i, j]) for i in range(n) if i != j])
             for j in range(n)
         ]
     )
-    return px, C, mirrored, flips, resid
+
+
+def motion_angle_residuals(T_base_hand: ArrayLike, T_cam_target: ArrayLike) -> FloatArray:
+    """(N,) per station, median over the other stations of |angle(hand motion) - angle(camera motion)|, radians.
+
+    AX = XB is a conjugation, so the relative hand and camera motions of two stations rotate by
+    the same angle (Tsai & Lenz 1989): a large value marks a station inconsistent with the rest
+    (a wrong corner ordering, a bad detection). ``T_base_hand``, ``T_cam_target`` are (N, 4, 4);
+    either setup (only relative rotation angles are used).
+    """
+    H = np.asarray(T_base_hand, dtype=float)
+    return _angle_residuals(_hand_angles(H), np.asarray(T_cam_target, dtype=float))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -16,7 +16,14 @@ from calgraph.estimation.geometry import (
     transform_from_rt,
 )
 from calgraph.estimation.handeye.data import HandEyeSigmas
-from calgraph.perception.chessboard import Chessboard, _mirror, canonicalise_board_orderings, pnp_pose, solve_pnp
+from calgraph.perception.chessboard import (
+    Chessboard,
+    _mirror,
+    canonicalise_board_orderings,
+    motion_angle_residuals,
+    pnp_pose,
+    solve_pnp,
+)
 
 
 def test_canonicalise_restores_flipped_and_mirrored_orderings() -> None:
@@ -59,3 +66,13 @@ def test_solve_pnp_recovers_an_exact_pose_and_refuses_fewer_than_four_points() -
     assert solve_pnp(board.points, few, cam.K, np.asarray(cam.dist, dtype=float)) is None
     with pytest.raises(InputError, match="PnP needs >= 4 points, got 3"):
         pnp_pose(board.points, few, cam.K, cam.dist)
+
+
+def test_motion_angle_residuals_single_out_an_inconsistent_station() -> None:
+    d = make_random_session(10, sigmas=HandEyeSigmas(0, 0, 0, 0, 0, 0), seed=5)
+    assert d.T_cam_target is not None
+    assert motion_angle_residuals(d.T_base_hand, d.T_cam_target).max() < 1e-6
+    C = d.T_cam_target.copy()
+    C[4] = C[4] @ transform_from_rt(rotation_about([0.0, 0.0, 1.0], np.pi), np.zeros(3))  # a 180 deg flip
+    r = motion_angle_residuals(d.T_base_hand, C)
+    assert int(np.argmax(r)) == 4 and r[4] > 0.1 and np.delete(r, 4).max() < 1e-6
