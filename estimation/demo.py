@@ -36,7 +36,7 @@ from calgraph.estimation.geometry import (
     relative_planar,
 )
 from calgraph.estimation.handeye import HandEyeResult, calibrate
-from calgraph.estimation.handeye_casadi import casadi_handeye
+from calgraph.estimation.handeye.casadi import casadi_handeye
 from calgraph.estimation.mapmerge import LocalMap, MatchConfig, MergeResult, merge_maps
 from calgraph.estimation.posegraph import PoseGraph, PoseGraphSolution, ate, solve_posegraph
 from calgraph.estimation.state.layout import (

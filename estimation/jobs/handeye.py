@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from calgraph.datasets.handeye_types import HandEyeData
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, calibrate
+from calgraph.estimation.handeye.data import HandEyeData
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
 from calgraph.estimation.state.layout import frames_of, log_handeye
@@ -159,7 +159,7 @@ def handeye(
     if cross_check:
         if result.method != "graph":
             raise InputError("--cross-check compares the graph solution; use --method graph", field="--cross-check")
-        from calgraph.estimation.handeye_casadi import casadi_handeye
+        from calgraph.estimation.handeye.casadi import casadi_handeye
 
         assert result.X_init is not None and result.Y_init is not None
         ctx.log("handeye: cross-checking with CasADi/IPOPT ...")

@@ -36,9 +36,9 @@ from calgraph.estimation.geometry import CameraModel, PinholeCamera, camera_mode
 from calgraph.estimation.state.store import Calibration, Camera, Covariances, Image, RangeImage, SharedState
 
 if TYPE_CHECKING:
-    from calgraph.datasets.handeye_types import HandEyeData
     from calgraph.estimation.demo import DemoResult
     from calgraph.estimation.handeye import HandEyeResult
+    from calgraph.estimation.handeye.data import HandEyeData
     from calgraph.estimation.mapmerge import LocalMap, MergeResult
     from calgraph.estimation.posegraph import PoseGraph, PoseGraphSolution
     from calgraph.perception.flow_range import RangeResult
