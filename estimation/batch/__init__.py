@@ -41,7 +41,6 @@ Modules:
   :func:`parse_spec`, stable :func:`task_id`.
 - :mod:`~calgraph.estimation.batch.jobs`: what a task runs (:func:`resolve_job`, :func:`run_task`,
   :func:`expand`) and the record it makes.
-- :mod:`~calgraph.estimation.batch.cli_jobs`: calgraph subcommands as jobs, through their command line.
 - :mod:`~calgraph.estimation.batch.results`: the JSON-lines results file (:func:`read_results`).
 - :mod:`~calgraph.estimation.batch.executors`: in-process, local processes, Dask (:data:`EXECUTORS`).
 - :mod:`~calgraph.estimation.batch.sweep`: :func:`run_sweep`, :func:`map_tasks`, :func:`comparable`.
@@ -50,7 +49,6 @@ Modules:
 
 from __future__ import annotations
 
-from calgraph.estimation.batch.cli_jobs import TaskError
 from calgraph.estimation.batch.executors import EXECUTORS, WORKER_ENV
 from calgraph.estimation.batch.jobs import MAX_LIST, TIMING_FIELDS, expand, resolve_job, run_task
 from calgraph.estimation.batch.registry import TASKS
@@ -68,7 +66,6 @@ __all__ = [
     "SweepSpec",
     "Task",
     "SweepReport",
-    "TaskError",
     "load_spec",
     "parse_spec",
     "expand",

@@ -13,13 +13,14 @@ import os
 import socket
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from calgraph.estimation.batch.registry import TASKS
 from calgraph.estimation.batch.spec import SweepSpec, Task, task_id
 from calgraph.estimation.errors import InputError
 
-__all__ = ["TIMING_FIELDS", "MAX_LIST", "resolve_job", "run_task", "expand"]
+__all__ = ["TIMING_FIELDS", "MAX_LIST", "SubcommandTask", "resolve_job", "run_task", "expand"]
 
 #: record fields that depend on when and where a task ran; everything else depends only on the task.
 TIMING_FIELDS = ("time_s", "finished_at", "worker", "timings")
@@ -45,17 +46,53 @@ def _resolve_function(job: str) -> Callable[..., Mapping[str, Any]] | None:
     return resolve_job(job)
 
 
-def resolve_job(name: str) -> Callable[..., Mapping[str, Any]] | None:
-    """The function that runs calgraph subcommand ``name`` as a task, or None if ``name`` is not one.
+#: the job functions' keywords that are the run's plumbing, not task parameters
+_PLUMBING = ("state", "log", "progress", "on_iteration")
+#: the envelope ``calgraph NAME --json`` adds around a job's result
+_ENVELOPE = ("command", "seed", "time_s", "recording")
 
-    Called as ``fn(*, seed, **options)`` (option names with underscores, ``args`` the positional
-    arguments); returns the result dict that ``calgraph NAME --json`` prints, without ``command``,
-    ``seed``, ``time_s`` and ``recording``. For now the subcommand runs through its command line
-    (:mod:`calgraph.estimation.batch.cli_jobs`); ``batch`` and ``batch-summary`` are not jobs.
+
+@dataclass(frozen=True)
+class SubcommandTask:
+    """Subcommand ``name`` as a task function: ``task(*, seed, **options)`` calls its library function.
+
+    The options are the subcommand's keywords (CLI option names with underscores, see
+    :mod:`calgraph.estimation.jobs`); the result is the dict ``calgraph NAME --json`` prints, without
+    its envelope. The signature is the job function's, less the plumbing keywords, so a spec is
+    checked against it before any task runs. Picklable (it holds only the name).
     """
-    from calgraph.estimation.batch.cli_jobs import cli_job
 
-    return cli_job(name)
+    name: str
+
+    def _function(self) -> Callable[..., Mapping[str, Any]]:
+        from calgraph.estimation.jobs import job_function
+
+        return job_function(self.name)
+
+    @property
+    def __signature__(self) -> inspect.Signature:
+        sig = inspect.signature(self._function())
+        return sig.replace(parameters=[p for p in sig.parameters.values() if p.name not in _PLUMBING])
+
+    def __call__(self, **options: Any) -> dict[str, Any]:
+        result = dict(self._function()(**options))
+        for k in _ENVELOPE:
+            result.pop(k, None)
+        return result
+
+
+def resolve_job(name: str) -> Callable[..., Mapping[str, Any]] | None:
+    """The task function of calgraph subcommand ``name`` (a :class:`SubcommandTask`), or None if it is not one.
+
+    Called as ``fn(*, seed, **options)``; returns the result dict that ``calgraph NAME --json``
+    prints, without ``command``, ``seed``, ``time_s`` and ``recording``. ``batch`` and
+    ``batch-summary`` are not jobs.
+    """
+    from calgraph.estimation.jobs import JOBS
+
+    if name not in JOBS or name in ("batch", "batch-summary"):
+        return None
+    return SubcommandTask(name)
 
 
 def _check_job(spec: SweepSpec, fn: Callable[..., Mapping[str, Any]] | None = None) -> None:
@@ -74,10 +111,6 @@ def _check_job(spec: SweepSpec, fn: Callable[..., Mapping[str, Any]] | None = No
             path=spec.path,
             field="job",
         )
-    check_spec = getattr(fn, "check_spec", None)
-    if check_spec is not None:  # a subcommand run through its command line checks it with its parser
-        check_spec(spec)
-        return
     sig = inspect.signature(fn)
     if "seed" not in sig.parameters:
         raise InputError(f"task function {spec.job!r} must take a 'seed' keyword", path=spec.path, field="job")
