@@ -162,8 +162,8 @@ def so3_log(R: ArrayLike) -> FloatArray:
     if th < 1e-8:
         return 0.5 * v
     if th > np.pi - 1e-6:
-        # near pi: axis from the symmetric part
-        S = (R + np.eye(3)) / 2.0
+        # near pi: axis from the symmetric part, (R + R^T) / 2 - cos(th) I = (1 - cos(th)) axis axis^T
+        S = (R + R.T) / 2.0 - np.cos(th) * np.eye(3)
         k = int(np.argmax(np.diag(S)))
         axis = S[:, k] / np.sqrt(max(S[k, k], 1e-300))
         if axis @ v < 0:
