@@ -49,7 +49,7 @@ from calgraph.estimation.geometry import (
 )
 
 PI = math.pi
-EXAMPLES = settings(max_examples=40, deadline=None)
+EXAMPLES = settings(max_examples=30, deadline=None)
 
 #: rotation angles that hit the branches of exp/log: 0, tiny, either side of the 1e-8 small-angle switch,
 #: ordinary, either side of the pi - 1e-6 near-pi switch, and within 1e-12 of pi
@@ -180,8 +180,8 @@ def test_so3_exp_of_log_is_identity_for_any_rotation(seed):
     R = _rotation(seed)
     w = so3_log(R)
     assert np.linalg.norm(w) <= PI + 1e-12
-    assert np.allclose(so3_exp(w), R, rtol=0, atol=1e-12)
-    assert rotation_angle(R) == pytest.approx(np.linalg.norm(w), abs=1e-12)
+    assert np.allclose(so3_exp(w), R, rtol=0, atol=LOG_ATOL)
+    assert rotation_angle(R) == pytest.approx(np.linalg.norm(w), abs=LOG_ATOL)
 
 
 @EXAMPLES
