@@ -205,3 +205,4 @@ def test_wheel_installs_next_to_hugging_face_datasets(tmp_path):
     assert _probe(py, work, env)["calgraph"] == str(installed / "__init__.py")
     helped = _run([py, "-m", "calgraph", "--help"], cwd=work, env=env, timeout=300)
     assert helped.returncode == 0, helped.stderr[-2000:]
+    shutil.rmtree(venv_dir, ignore_errors=True)  # a few hundred MB; kept when a check above fails
