@@ -10,9 +10,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import settings
 
 from calgraph.datasets.registry import shared_dir
 from calgraph.estimation.cli import main
+
+# Property tests draw the same examples on every run (randomness from an explicit seed, never the clock).
+settings.register_profile("calgraph", derandomize=True)
+settings.load_profile("calgraph")
 
 # Test helper modules shared by test folders (handeye_sim, imported as a top-level module by the hand/eye
 # tests in tests/estimation/ and tests/estimation/jobs/).

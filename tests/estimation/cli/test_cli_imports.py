@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[3]
-#: the ``python -m calgraph`` entry point; batch until it calls the jobs registry instead of the CLI
-ALLOWED = {"calgraph/__main__.py", "estimation/batch.py"}
+#: the ``python -m calgraph`` entry point
+ALLOWED = {"calgraph/__main__.py"}
 
 
 def _imports_cli(tree: ast.AST) -> list[int]:
@@ -41,7 +41,7 @@ def test_nothing_outside_the_cli_imports_it():
                 if not name.endswith(".py"):
                     continue
                 rel = (rel_dir / name).as_posix()
-                if rel in ALLOWED or rel.startswith("estimation/batch/"):
+                if rel in ALLOWED:
                     continue
                 tree = ast.parse((ROOT / rel).read_text(), filename=rel)
                 offenders += [f"{rel}:{line}" for line in _imports_cli(tree)]

@@ -331,7 +331,8 @@ def test_se3_exp_of_log_is_identity_for_any_transform(seed):
     T = _transform(seed)
     xi = twist_from_transform(T)
     assert np.linalg.norm(xi[:3]) <= PI + 1e-12
-    assert np.allclose(transform_from_twist(xi), T, rtol=0, atol=1e-10)
+    # gtsam's Pose3.Logmap loses accuracy in v just below pi (see _pose3_log_atol)
+    assert np.allclose(transform_from_twist(xi), T, rtol=0, atol=max(1e-10, _pose3_log_atol(np.linalg.norm(xi[:3]))))
 
 
 @pytest.mark.parametrize("angle", SPECIAL_ANGLES)
