@@ -1,4 +1,4 @@
-"""Mountain method, subtractive clustering and FCM against brute-force and closed-form references."""
+"""Mountain method, subtractive clustering and FCM estimators against brute-force and closed-form references."""
 
 from __future__ import annotations
 
@@ -7,36 +7,16 @@ import math
 
 import numpy as np
 import pytest
+from mountain_brute import brute_mountain, dist
 
 from calgraph.estimation.errors import InputError
 from calgraph.perception.mountain import (
     FuzzyCMeans,
     MountainClustering,
     SubtractiveClustering,
-    approx_mountain,
     fcm_memberships,
     fcm_objective,
-    grid_axes,
-    grid_mountain,
-    grid_nodes,
-    kernel_sums,
-    suggest_parameters,
 )
-from calgraph.perception.mountain import _kernel_integral as kernel_integral
-
-# ----------------------------------------------------------------------------- brute-force references
-
-
-def dist(a, b, p):
-    return (
-        math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b, strict=True)))
-        if p == 2
-        else sum(abs(x - y) for x, y in zip(a, b, strict=True))
-    )
-
-
-def brute_mountain(points, nodes, alpha, p, q):
-    return [sum(math.exp(-alpha * dist(x, n, p) ** q) for x in points) for n in nodes]
 
 
 def brute_mountain_method(points, nodes, alpha, beta, p, q, k):
@@ -96,65 +76,6 @@ def test_worked_example_ten_points_6x6_grid_alpha_beta_5_4():
         )
 
 
-@pytest.mark.parametrize("p,kernel", [(2, "distance"), (2, "squared"), (1, "distance"), (1, "squared")])
-def test_fast_exact_paths_equal_brute_force(p, kernel):
-    rng = np.random.default_rng(1)
-    X = rng.normal(0.5, 0.3, (120, 2))
-    q = 1 if kernel == "distance" else 2
-    axes = [np.linspace(-0.2, 1.1, 7), np.array([-0.3, 0.0, 0.1, 0.45, 0.5, 1.4])]  # uniform and non-uniform
-    nodes = grid_nodes(axes)
-    ref = np.array(brute_mountain(X.tolist(), nodes.tolist(), 2.5, p, q))
-    grid = grid_mountain(X, axes, 2.5, p=p, kernel=kernel)
-    assert grid.shape == (7, 6)
-    np.testing.assert_allclose(grid.ravel(), ref, rtol=1e-12)
-    np.testing.assert_allclose(kernel_sums(X, nodes, 2.5, p=p, kernel=kernel), ref, rtol=1e-12)
-
-
-def test_fast_exact_paths_3d_separable_and_not():
-    rng = np.random.default_rng(2)
-    X = rng.random((60, 3))
-    axes = grid_axes(X, [3, 4, 5])
-    nodes = grid_nodes(axes)
-    for p, kernel, q in [(1, "distance", 1), (2, "distance", 1), (2, "squared", 2)]:
-        ref = np.array(brute_mountain(X.tolist(), nodes.tolist(), 3.0, p, q))
-        np.testing.assert_allclose(grid_mountain(X, axes, 3.0, p=p, kernel=kernel).ravel(), ref, rtol=1e-12)
-
-
-def test_gemm_distance_path_survives_cancellation_far_from_the_origin():
-    """Points and candidates near 1e6 with some points exactly on candidates: ||x||^2 + ||c||^2 - 2x.c cancels."""
-    rng = np.random.default_rng(3)
-    C = 1e6 + rng.random((40, 2))
-    X = np.vstack([1e6 + rng.random((200, 2)), C[:10], C[:5] + 1e-7])
-    ref = np.array(brute_mountain(X.tolist(), C.tolist(), 4.0, 2, 1))
-    np.testing.assert_allclose(kernel_sums(X, C, 4.0), ref, rtol=1e-12)
-
-
-@pytest.mark.parametrize("p,kernel", [(2, "distance"), (2, "squared"), (1, "distance"), (1, "squared")])
-@pytest.mark.parametrize("refine", [1, 2, 5])
-def test_approximate_mode_is_within_its_reported_bound(p, kernel, refine):
-    rng = np.random.default_rng(4)
-    X = np.vstack([rng.normal([0.3, 0.6], 0.05, (300, 2)), rng.random((100, 2))])
-    axes = [np.linspace(0, 1, 12), np.linspace(-0.1, 1.0, 9)]  # some points lie outside the grid
-    exact = grid_mountain(X, axes, 6.0, p=p, kernel=kernel)
-    res = approx_mountain(X, axes, 6.0, p=p, kernel=kernel, refine=refine)
-    err = np.abs(res.mountain - exact)
-    assert np.all(err <= res.error_bound)
-    assert err.max() / exact.max() <= res.relative_error_bound
-    assert res.refine == refine
-
-
-def test_approximate_mode_meets_the_tolerance_it_is_given():
-    rng = np.random.default_rng(5)
-    X = rng.normal(0.0, 1.0, (2000, 2))
-    axes = grid_axes(X, 30)
-    exact = grid_mountain(X, axes, 1.5)
-    res = approx_mountain(X, axes, 1.5, tol=1e-3)
-    assert res.relative_error_bound <= 1e-3
-    assert np.abs(res.mountain - exact).max() / exact.max() <= res.relative_error_bound
-    model = MountainClustering(30, alpha=1.5, beta=1.0, mode="approx", delta=None, max_centers=1).fit(X)
-    assert model.relative_error_bound_ <= 1e-3
-
-
 def test_result_does_not_depend_on_point_order():
     rng = np.random.default_rng(6)
     X = np.vstack([rng.normal(c, 0.05, (150, 2)) for c in ([0.2, 0.2], [0.8, 0.3], [0.5, 0.8])])
@@ -195,33 +116,6 @@ def test_candidate_set_equals_grid_when_the_candidates_are_the_grid_nodes():
     c = MountainClustering(candidates=g.nodes_, alpha=5.0, beta=5.0, delta=None, max_centers=3).fit(X)
     np.testing.assert_array_equal(g.cluster_centers_, c.cluster_centers_)
     np.testing.assert_allclose(g.peaks_, c.peaks_, rtol=1e-12)
-
-
-@pytest.mark.parametrize("s,p,q", [(1, 2, 1), (2, 2, 1), (3, 2, 1), (2, 2, 2), (3, 2, 2), (2, 1, 1), (3, 1, 1)])
-def test_kernel_integral_closed_form_matches_quadrature(s, p, q):
-    from scipy import integrate
-
-    alpha = 1.7
-
-    def f(*x):
-        d = math.sqrt(sum(v * v for v in x)) if p == 2 else sum(abs(v) for v in x)
-        return math.exp(-alpha * d**q)
-
-    lim = 30.0 / alpha ** (1 / q)
-    # the integrand is even in every coordinate: integrate one orthant
-    val, _ = integrate.nquad(f, [[0, lim]] * s, opts={"epsabs": 1e-10, "limit": 200})
-    assert kernel_integral(alpha, s, p, q) == pytest.approx(2**s * val, rel=1e-6)
-
-
-def test_scale_rule_is_equivariant_to_the_data_unit():
-    rng = np.random.default_rng(10)
-    X = rng.random((500, 2))
-    a, b = suggest_parameters(X), suggest_parameters(1000.0 * X)
-    assert b.alpha == pytest.approx(a.alpha / 1000.0) and b.beta == pytest.approx(a.beta / 1000.0)
-    assert b.delta == pytest.approx(a.delta)
-    ca = MountainClustering(12).fit(X).cluster_centers_
-    cb = MountainClustering(12).fit(1000.0 * X).cluster_centers_
-    np.testing.assert_allclose(cb, 1000.0 * ca, rtol=1e-9)
 
 
 # ----------------------------------------------------------------------------- FCM
@@ -300,26 +194,6 @@ def test_bad_input_raises_named_errors(kwargs, X, field):
     with pytest.raises(InputError) as exc:
         MountainClustering(5, **kwargs).fit(X)
     assert exc.value.field == field
-
-
-def test_approximate_mode_refuses_non_uniform_grids():
-    with pytest.raises(InputError):
-        MountainClustering(axes=[np.array([0, 0.1, 1.0]), np.linspace(0, 1, 4)], mode="approx").fit(np.eye(2))
-
-
-def test_object_centres_of_a_3d_point_cloud():
-    from calgraph.datasets.cluster_synth import make_blobs
-    from calgraph.perception.mountain import object_centers
-
-    d = make_blobs(n_clusters=5, dim=3, n_per_cluster=150, seed=4)
-    res = object_centers(2.0 * d.points + [1.0, -3.0, 0.5])  # metres, offset world frame
-    truth = 2.0 * d.centers + [1.0, -3.0, 0.5]
-    assert res.centers_m.shape == (5, 3)
-    assert np.linalg.norm(truth[:, None] - res.centers_m[None], axis=2).min(axis=1).max() < 0.03
-    # every point of a blob gets the label of that blob's centre
-    for i in range(5):
-        j = np.argmin(np.linalg.norm(res.centers_m - truth[i], axis=1))
-        assert np.mean(res.labels[d.labels == i] == j) > 0.99
 
 
 def brute_subtractive(Z, ra, rb, up, lo):
