@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from calgraph.datasets.cluster_synth import make_blobs  # noqa: E402
-from calgraph.perception.mountain import (  # noqa: E402
+from calgraph.datasets.cluster_synth import make_blobs
+from calgraph.perception.mountain import (
     FuzzyCMeans,
     MountainClustering,
     SubtractiveClustering,

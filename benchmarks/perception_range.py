@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calgraph.datasets.flow_synth import make_sequence  # noqa: E402
+from calgraph.datasets.flow_synth import make_sequence
 from calgraph.estimation.geometry import camera_model, invert_transform
 from calgraph.perception.flow_range import CameraVelocity, fuse_inverse_range, motion_field, range_from_flow
 

@@ -20,16 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-# this file is named like the package it benchmarks: drop its own folder from the path
+from calgraph.datasets.planning_synth import random_map, random_moving_scene, random_queries
+from calgraph.planning.estar import plan_moving
+from calgraph.planning.geometry import inflate
+from calgraph.planning.problem import MovingObstacle, MovingProblem, obstacle_map, problem_from_dict
+from calgraph.planning.verify import moving_path_collisions, static_path_collisions
+from calgraph.planning.vgraph import VisibilityGraph
+from calgraph.planning.vstar import VStarPlanner
 
-from calgraph.datasets.planning_synth import random_map, random_moving_scene, random_queries  # noqa: E402
-from calgraph.planning.estar import plan_moving  # noqa: E402
-from calgraph.planning.geometry import inflate  # noqa: E402
-from calgraph.planning.problem import MovingObstacle, MovingProblem, obstacle_map, problem_from_dict  # noqa: E402
-from calgraph.planning.verify import moving_path_collisions, static_path_collisions  # noqa: E402
-from calgraph.planning.vgraph import VisibilityGraph  # noqa: E402
-from calgraph.planning.vstar import VStarPlanner  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 RADIUS = 0.2
 

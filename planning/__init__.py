@@ -1,5 +1,13 @@
 """calgraph planning: V*GRAPH and E*GRAPH shortest paths among static and moving polygons.
 
+- ``problem``: problem types, the JSON format, inflated obstacle maps.
+- ``geometry``: validated polygons, inflation, ring topology, the visibility and tangency tests.
+- ``search``: the one best-first (Dijkstra / A*) loop and path tracing.
+- ``vgraph``: the full visibility graph (VGRAPH) and its graph search.
+- ``vstar``: V*GRAPH, A* over the lazily generated, pruned visibility graph.
+- ``estar``: E*GRAPH, earliest arrival among translating polygons.
+- ``verify``: collision checks of planned paths.
+
 Pure maths (no state, no Rerun). The one-call API::
 
     from calgraph.planning import StaticProblem, plan_static

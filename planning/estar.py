@@ -70,7 +70,17 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 
 from calgraph.estimation.errors import InputError
-from calgraph.planning.geometry import ANGLE_TOL, inflate, rings_of, segments_blocked
+from calgraph.planning.geometry import (
+    convex_corners,
+    default_tol,
+    edges_of_groups,
+    inflate,
+    ring_topology,
+    rings_of,
+    segments_blocked,
+    strictly_inside,
+    tangency,
+)
 from calgraph.planning.problem import MovingObstacle, MovingProblem, PlanResult
 
 __all__ = ["first_meeting", "MovingScene", "plan_moving"]
@@ -154,24 +164,10 @@ class MovingScene:
                 rings.append(r)
                 owner.append(i)
         n = len(obstacles)
-        if rings:
-            V = np.vstack(rings)
-            sizes = np.array([len(r) for r in rings])
-            starts = np.cumsum(np.r_[0, sizes[:-1]])
-            rid = np.repeat(np.arange(len(rings)), sizes)
-            local = np.arange(len(V)) - starts[rid]
-            nxt = starts[rid] + (local + 1) % sizes[rid]
-            prv = starts[rid] + (local - 1) % sizes[rid]
-            obs = np.asarray(owner)[rid]
-        else:
-            V = np.zeros((0, 2))
-            nxt = prv = obs = np.zeros(0, dtype=np.intp)
+        V, nxt, prv, rid = ring_topology(rings)
+        obs = np.asarray(owner)[rid] if rings else np.zeros(0, dtype=np.intp)
         edge_ptr = np.searchsorted(obs, np.arange(n + 1)).astype(np.intp)
-        e = V[nxt] - V
-        g = V[prv] - V
-        convex = (e[:, 0] * g[:, 1] - e[:, 1] * g[:, 0]) / np.maximum(
-            np.hypot(*e.T) * np.hypot(*g.T), 1e-300
-        ) > ANGLE_TOL
+        convex = convex_corners(V, nxt, prv)
         K = max([len(o.times) for o in obstacles], default=1)
         T = np.full((n, K), np.inf)
         D = np.zeros((n, K, 2))
@@ -191,8 +187,7 @@ class MovingScene:
         breaks = np.unique(finite[finite > 0])
         static = np.array([o.is_static for o in obstacles], dtype=bool)
         if tol is None:
-            extent = float(np.ptp(V, axis=0).max()) if len(V) else 1.0
-            tol = 1e-9 * max(1.0, extent)
+            tol = default_tol(V)
         return cls(
             list(obstacles), V, nxt, prv, obs.astype(np.intp), convex, edge_ptr, lo, hi, T, D, U, breaks, static, tol
         )
@@ -237,11 +232,9 @@ class MovingScene:
         si, oi = np.nonzero(hit)
         if len(si) == 0:
             return out
-        counts = self.edge_ptr[oi + 1] - self.edge_ptr[oi]
+        counts, e = edges_of_groups(self.edge_ptr, oi)
         rep_s = np.repeat(si, counts)
         rep_o = np.repeat(oi, counts)
-        first = np.repeat(self.edge_ptr[oi] - np.cumsum(counts) + counts, counts)
-        e = first + np.arange(counts.sum())
         Pe = P[rep_s, rep_o]
         Qe = Q[rep_s, rep_o]
         blocked = segments_blocked(Pe, Qe, self.V[e], self.V[self.nxt[e]], self.V[self.prv[e]], self.tol)
@@ -250,14 +243,12 @@ class MovingScene:
 
     def inside_at(self, point: ArrayLike, t: float) -> list[int]:
         """Obstacles whose interior holds ``point`` (2,) at time ``t``."""
-        import shapely
-
         p = np.asarray(point, dtype=float)
         off = self.offsets_at([t])[0]
         out = []
         for i, o in enumerate(self.obstacles):
             x, y = p - off[i]
-            if shapely.contains_xy(o.polygon, x, y) and o.polygon.boundary.distance(shapely.points(x, y)) > self.tol:
+            if strictly_inside(o.polygon, x, y, self.tol):
                 out.append(i)
         return out
 
@@ -285,17 +276,11 @@ class MovingScene:
         return cv[vi], best[vi, si], speeds[si]
 
     def tangent_static(self, w: FloatArray, idx: NDArray[np.intp]) -> NDArray[np.bool_]:
-        """Tangency test (planning.vstar) for vertices of static obstacles; True for moving ones."""
+        """Tangency test (:func:`planning.geometry.tangency`) for vertices of static obstacles; True for moving ones."""
         v = self.V[idx] + self.D[self.obs[idx], 0]
-        d = v - w
-        L = np.maximum(np.hypot(*d.T), 1e-300)
-        ux, uy = d[:, 0] / L, d[:, 1] / L
         a = self.V[self.nxt[idx]] - self.V[idx]
         b = self.V[self.prv[idx]] - self.V[idx]
-        sa = ux * a[:, 1] - uy * a[:, 0]
-        sb = ux * b[:, 1] - uy * b[:, 0]
-        tol = self.tol
-        ok = ~(((sa > tol) & (sb < -tol)) | ((sa < -tol) & (sb > tol)))
+        ok = tangency(v - w, a, b, self.tol)
         return ok | ~self.static[self.obs[idx]]
 
 

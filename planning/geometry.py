@@ -74,6 +74,12 @@ __all__ = [
     "ObstacleMap",
     "segments_blocked",
     "rings_of",
+    "ring_topology",
+    "convex_corners",
+    "default_tol",
+    "strictly_inside",
+    "tangency",
+    "edges_of_groups",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -189,8 +195,112 @@ def rings_of(polygons: Iterable[Polygon]) -> list[FloatArray]:
     return rings
 
 
+def ring_topology(
+    rings: Sequence[FloatArray],
+) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """Stack rings into one vertex array with ring-neighbour indices.
+
+    Parameters
+    ----------
+    rings
+        (K_r, 2) vertex arrays (see :func:`rings_of`).
+
+    Returns
+    -------
+    ``V`` (N, 2) all vertices, ring after ring; ``nxt``, ``prv`` (N,) the index
+    of each vertex's successor and predecessor on its ring (vertex ``i``
+    starts edge ``i -> nxt[i]``); ``ring`` (N,) the ring of each vertex.
+    """
+    if not rings:
+        empty = np.zeros(0, dtype=np.intp)
+        return np.zeros((0, 2)), empty, empty, empty
+    V = np.vstack(rings)
+    sizes = np.array([len(r) for r in rings])
+    starts = np.cumsum(np.r_[0, sizes[:-1]])
+    ring = np.repeat(np.arange(len(rings)), sizes)
+    local = np.arange(len(V)) - starts[ring]
+    nxt = starts[ring] + (local + 1) % sizes[ring]
+    prv = starts[ring] + (local - 1) % sizes[ring]
+    return V, nxt, prv, ring
+
+
+def convex_corners(V: FloatArray, nxt: NDArray[np.intp], prv: NDArray[np.intp]) -> NDArray[np.bool_]:
+    """(N,) True where the obstacle corner at vertex ``V[i]`` is convex (free-space angle above 180 degrees).
+
+    The sine of the turn from edge ``V[i] -> V[nxt[i]]`` to ``V[i] -> V[prv[i]]``
+    must exceed ``ANGLE_TOL`` (material to the left of each edge).
+    """
+    e = V[nxt] - V
+    g = V[prv] - V
+    ne = np.hypot(e[:, 0], e[:, 1])
+    ng = np.hypot(g[:, 0], g[:, 1])
+    return _cross(e[:, 0], e[:, 1], g[:, 0], g[:, 1]) / np.maximum(ne * ng, 1e-300) > ANGLE_TOL
+
+
+def default_tol(V: FloatArray) -> float:
+    """The default distance tolerance, metres: ``1e-9`` times the extent of the vertices ``V`` (N, 2), at least 1e-9."""
+    extent = float(np.ptp(V, axis=0).max()) if len(V) else 1.0
+    return 1e-9 * max(1.0, extent)
+
+
+def strictly_inside(polygon: Any, x: float, y: float, tol: float) -> bool:
+    """True when the point ``(x, y)`` lies in the interior of ``polygon`` by more than ``tol`` metres.
+
+    ``polygon`` is a shapely (Multi)Polygon; its boundary counts as free.
+    """
+    if not bool(shapely.contains_xy(polygon, x, y)):
+        return False
+    return bool(polygon.boundary.distance(shapely.points(x, y)) > tol)
+
+
+def edges_of_groups(ptr: NDArray[np.intp], groups: NDArray[np.intp]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Expand group ids into the positions of their members in a CSR layout.
+
+    Parameters
+    ----------
+    ptr
+        (G + 1,) CSR pointer: group ``i`` holds positions ``ptr[i]:ptr[i + 1]``.
+    groups
+        (M,) group ids (e.g. the polygon of each (segment, polygon) candidate pair).
+
+    Returns
+    -------
+    ``counts`` (M,) members per entry of ``groups`` and ``positions``
+    (counts.sum(),) the member positions, entry after entry (use
+    ``np.repeat(x, counts)`` to expand per-entry data alongside).
+    """
+    counts = ptr[groups + 1] - ptr[groups]
+    first = np.repeat(ptr[groups] - np.cumsum(counts) + counts, counts)
+    return counts, first + np.arange(counts.sum())
+
+
 def _cross(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray) -> FloatArray:
     return ax * by - ay * bx
+
+
+def tangency(d: FloatArray, a: FloatArray, b: FloatArray, tol: float) -> NDArray[np.bool_]:
+    """(M,) Tangency test: the line along ``d[k]`` through a vertex keeps both of its ring neighbours on one side.
+
+    Parameters
+    ----------
+    d
+        (M, 2) direction of the line through the vertex (any length; zero allowed).
+    a, b
+        (M, 2) or (2,) offsets of the vertex's successor and predecessor on its ring from the vertex, metres.
+    tol
+        Distance tolerance, metres: a neighbour within ``tol`` of the line counts for either side.
+
+    Returns
+    -------
+    (M,) bool, False where the line separates the two neighbours (it cuts into the obstacle at the vertex).
+    This is the exact form of Theorem 1 of Alexopoulos & Griffin (1992), see :mod:`planning.vstar`.
+    """
+    L = np.hypot(d[:, 0], d[:, 1])
+    L = np.where(L > 0, L, 1.0)
+    ux, uy = d[:, 0] / L, d[:, 1] / L
+    sa = _cross(ux, uy, a[..., 0], a[..., 1])
+    sb = _cross(ux, uy, b[..., 0], b[..., 1])
+    return ~(((sa > tol) & (sb < -tol)) | ((sa < -tol) & (sb > tol)))
 
 
 def segments_blocked(
@@ -314,26 +424,10 @@ class ObstacleMap:
             for r in rings_of([p]):
                 rings.append(r)
                 ring_poly.append(k)
-        if rings:
-            V = np.vstack(rings)
-            sizes = [len(r) for r in rings]
-            starts = np.cumsum([0, *sizes[:-1]])
-            ring = np.repeat(np.arange(len(rings)), sizes)
-            local = np.arange(len(V)) - starts[ring]
-            size_of = np.asarray(sizes)[ring]
-            nxt = starts[ring] + (local + 1) % size_of
-            prv = starts[ring] + (local - 1) % size_of
-        else:
-            V = np.zeros((0, 2))
-            ring = nxt = prv = np.zeros(0, dtype=np.intp)
+        V, nxt, prv, ring = ring_topology(rings)
         if tol is None:
-            extent = float(np.ptp(V, axis=0).max()) if len(V) else 1.0
-            tol = 1e-9 * max(1.0, extent)
-        e = V[nxt] - V
-        g = V[prv] - V
-        ne = np.hypot(e[:, 0], e[:, 1])
-        ng = np.hypot(g[:, 0], g[:, 1])
-        convex = _cross(e[:, 0], e[:, 1], g[:, 0], g[:, 1]) / np.maximum(ne * ng, 1e-300) > ANGLE_TOL
+            tol = default_tol(V)
+        convex = convex_corners(V, nxt, prv)
         # polygon-level index: STRtree over polygons, and each polygon's edges (CSR)
         poly_of_vertex = np.asarray(ring_poly, dtype=np.intp)[ring] if len(V) else np.zeros(0, dtype=np.intp)
         poly_edges = np.argsort(poly_of_vertex, kind="stable").astype(np.intp)
@@ -364,9 +458,7 @@ class ObstacleMap:
         x, y = np.asarray(point, dtype=float)
         if self.union.is_empty:
             return False
-        if not bool(shapely.contains_xy(self.union, x, y)):
-            return False
-        return bool(self.union.boundary.distance(shapely.points(x, y)) > self.tol)
+        return strictly_inside(self.union, x, y, self.tol)
 
     def blocked(self, P: ArrayLike, Q: ArrayLike) -> NDArray[np.bool_]:
         """(M,) True where segment ``P[k] -> Q[k]`` crosses an obstacle interior (``P``, ``Q`` (M, 2)).
@@ -392,10 +484,9 @@ class ObstacleMap:
         if len(seg_local) == 0:
             return out
         # expand (segment, polygon) pairs to (segment, edge of that polygon) pairs
-        counts = self.poly_edge_ptr[poly_idx + 1] - self.poly_edge_ptr[poly_idx]
+        counts, positions = edges_of_groups(self.poly_edge_ptr, poly_idx)
         seg_idx = np.repeat(sel[seg_local], counts)
-        first = np.repeat(self.poly_edge_ptr[poly_idx] - np.cumsum(counts) + counts, counts)
-        edge_idx = self.poly_edges[first + np.arange(counts.sum())]
+        edge_idx = self.poly_edges[positions]
         if len(seg_idx) == 0:
             return out
         hit = segments_blocked(
@@ -420,13 +511,11 @@ class ObstacleMap:
         """
         p = np.asarray(p, dtype=float)
         v = self.V[idx]
-        d = v - p
-        L = np.hypot(d[:, 0], d[:, 1])
-        L = np.where(L > 0, L, 1.0)
-        ux, uy = d[:, 0] / L, d[:, 1] / L
-        a = self.V[self.nxt[idx]] - v
-        b = self.V[self.prv[idx]] - v
-        sa = _cross(ux, uy, a[:, 0], a[:, 1])
-        sb = _cross(ux, uy, b[:, 0], b[:, 1])
-        tol = self.tol
-        return ~(((sa > tol) & (sb < -tol)) | ((sa < -tol) & (sb > tol)))
+        return tangency(v - p, self.V[self.nxt[idx]] - v, self.V[self.prv[idx]] - v, self.tol)
+
+    def tangent_from(self, u: int, targets: FloatArray) -> NDArray[np.bool_]:
+        """(M,) Tangency at the departure end: the segment from vertex ``u`` to ``targets[k]`` (M, 2)
+        keeps both ring neighbours of ``u`` on one side (a neighbour on the line counts for either side).
+        """
+        p = self.V[u]
+        return tangency(targets - p, self.V[self.nxt[u]] - p, self.V[self.prv[u]] - p, self.tol)

@@ -10,7 +10,6 @@ O(N^2) segment tests (vectorised, see :mod:`planning.geometry`); a query adds
 
 from __future__ import annotations
 
-import heapq
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,8 +17,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from calgraph.planning.geometry import ObstacleMap
 from calgraph.planning.problem import PlanResult
+from calgraph.planning.search import graph_search
 
-__all__ = ["VisibilityGraph", "graph_search"]
+__all__ = ["VisibilityGraph"]
 
 FloatArray = NDArray[np.float64]
 
@@ -93,54 +93,3 @@ class VisibilityGraph:
         res.algorithm = "astar" if astar else "vgraph"
         res.visibility_tests = tests
         return res
-
-
-def graph_search(
-    pts: FloatArray,
-    start: int,
-    goal: int,
-    neighbours,
-    *,
-    astar: bool,
-) -> PlanResult:
-    """Dijkstra (``astar=False``) or A* with the Euclidean heuristic over nodes ``pts`` (M, 2).
-
-    ``neighbours(u) -> (indices, weights)``. The heuristic is consistent, so
-    every node is expanded at most once.
-    """
-    M = len(pts)
-    gval = np.full(M, np.inf)
-    parent = np.full(M, -1, dtype=np.intp)
-    closed = np.zeros(M, dtype=bool)
-    goal_pt = pts[goal]
-    hval = np.hypot(*(pts - goal_pt).T) if astar else np.zeros(M)
-    gval[start] = 0.0
-    heap: list[tuple[float, float, int]] = [(hval[start], 0.0, start)]
-    expanded = 0
-    explored: list[tuple[int, int]] = []
-    while heap:
-        _, gu, u = heapq.heappop(heap)
-        if closed[u]:
-            continue
-        closed[u] = True
-        expanded += 1
-        if u == goal:
-            break
-        idx, w = neighbours(u)
-        if len(idx) == 0:
-            continue
-        cand = gu + w
-        better = (cand < gval[idx]) & ~closed[idx]
-        for k, c in zip(idx[better].tolist(), cand[better].tolist(), strict=True):
-            gval[k] = c
-            parent[k] = u
-            explored.append((u, k))
-            heapq.heappush(heap, (c + hval[k], c, k))
-    ex = np.array([[pts[a], pts[b]] for a, b in explored]).reshape(-1, 2, 2)
-    if not closed[goal]:
-        return PlanResult(False, "", np.zeros((0, 2)), float("inf"), expanded, 0, "goal not reachable", explored=ex)
-    chain = [goal]
-    while chain[-1] != start:
-        chain.append(int(parent[chain[-1]]))
-    path = pts[chain[::-1]]
-    return PlanResult(True, "", path, float(gval[goal]), expanded, 0, explored=ex)

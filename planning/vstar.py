@@ -69,25 +69,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from calgraph.planning.geometry import ObstacleMap
 from calgraph.planning.problem import PlanResult, StaticProblem
+from calgraph.planning.search import best_first_search, explored_segments, trace_path
 
 __all__ = ["VStarPlanner", "plan_static"]
 
 FloatArray = NDArray[np.float64]
-
-
-def _bitangent_at_source(omap: ObstacleMap, u: int, targets: FloatArray) -> NDArray[np.bool_]:
-    """(M,) True where the segment from vertex ``u`` to ``targets`` (M, 2) keeps u's neighbours on one side."""
-    p = omap.V[u]
-    d = targets - p
-    L = np.hypot(d[:, 0], d[:, 1])
-    L = np.where(L > 0, L, 1.0)
-    ux, uy = d[:, 0] / L, d[:, 1] / L
-    a = omap.V[omap.nxt[u]] - p
-    b = omap.V[omap.prv[u]] - p
-    sa = ux * a[1] - uy * a[0]
-    sb = ux * b[1] - uy * b[0]
-    tol = omap.tol
-    return ~(((sa > tol) & (sb < -tol)) | ((sa < -tol) & (sb > tol)))
 
 
 @dataclass
@@ -151,7 +137,7 @@ class VStarPlanner:
         else:
             cand = self._angular_extremes(p, cand)
         if u is not None and len(cand):
-            cand = cand[_bitangent_at_source(om, u, om.V[cand])]
+            cand = cand[om.tangent_from(u, om.V[cand])]
         return cand
 
     def _angular_extremes(self, p: FloatArray, cand: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -307,20 +293,10 @@ class VStarPlanner:
         S, G = N, N + 1
         pts, hval, gval, parent, closed = self._search_arrays(start, goal)
         tests0 = om.n_tests
-        gval[S] = 0.0
-        heap: list[tuple[float, float, int]] = [(hval[S], 0.0, S)]
-        expanded = 0
-        explored: list[tuple[int, int]] = []
-        while heap:
-            _, gu, u = heapq.heappop(heap)
-            if closed[u]:
-                continue
-            closed[u] = True
-            if u == G:
-                break
-            expanded += 1
+
+        def neighbours(u: int, par: int) -> tuple[NDArray[np.intp], FloatArray]:
             p = pts[u]
-            prev = pts[parent[u]] if u != S else None
+            prev = pts[par] if u != S else None
             idx, w = self._successors(None if u == S else u, p, prev)
             if prev is not None and self.cache and len(idx):
                 keep = self._turn_ok(u, prev, pts[idx])
@@ -330,20 +306,14 @@ class VStarPlanner:
             if (prev is None or self._turn_ok(u, prev, goal_pt)[0]) and not om.blocked(p[None], goal_pt)[0]:
                 idx = np.append(idx, G)
                 w = np.append(w, hval[u])
-            if len(idx) == 0:
-                continue
-            cand = gu + w
-            better = (cand < gval[idx]) & ~closed[idx]
-            for k, c in zip(idx[better].tolist(), cand[better].tolist(), strict=True):
-                gval[k] = c
-                parent[k] = u
-                explored.append((u, k))
-                heapq.heappush(heap, (c + hval[k], c, k))
-        return self._result(pts, closed, gval, parent, S, G, expanded, om.n_tests - tests0, explored)
+            return idx, w
+
+        tree = best_first_search(hval, S, G, neighbours, gval=gval, parent=parent, closed=closed)
+        return self._result(pts, closed, gval, parent, S, G, tree.expanded, om.n_tests - tests0, tree.explored)
 
     @staticmethod
     def _result(pts, closed, gval, parent, S, G, expanded, tests, explored) -> PlanResult:
-        ex = np.array([[pts[a], pts[b]] for a, b in explored]).reshape(-1, 2, 2)
+        ex = explored_segments(pts, explored)
         if not closed[G]:
             return PlanResult(
                 False,
@@ -355,10 +325,7 @@ class VStarPlanner:
                 reason="the goal is not reachable from the start: every visible route is closed off by obstacles",
                 explored=ex,
             )
-        chain = [G]
-        while chain[-1] != S:
-            chain.append(int(parent[chain[-1]]))
-        return PlanResult(True, "vstar", pts[chain[::-1]], float(gval[G]), expanded, tests, explored=ex)
+        return PlanResult(True, "vstar", pts[trace_path(parent, S, G)], float(gval[G]), expanded, tests, explored=ex)
 
 
 def plan_static(problem: StaticProblem, *, algorithm: str = "vstar", join: str = "mitre") -> PlanResult:
