@@ -75,7 +75,7 @@ class FlowSequence:
     ``frames`` (T, H, W) intensity (about 0..1), ``T_world_cam`` (T, 4, 4),
     ``range_m`` (T, H, W) true range along each pixel-centre ray (metres).
     Pinhole: ``K`` (3, 3), ``theta = phi = None``; spherical: ``K = None``,
-    ``theta``, ``phi`` (H, W) radians (see :class:`perception.flow_range.SphericalCamera`).
+    ``theta``, ``phi`` (H, W) radians (see :class:`calgraph.estimation.geometry.SphericalCamera`).
     ``omega``, ``v``: the per-frame body twist (rad, m).
     """
 

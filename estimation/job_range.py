@@ -11,7 +11,8 @@ writes the range as ``.npy``.
 Library use (the end-to-end demo calls the same code)::
 
     from calgraph.datasets.flow_synth import make_sequence
-    from calgraph.perception.flow_range import camera_model, range_from_flow, range_to_points
+    from calgraph.estimation.geometry import camera_model
+    from calgraph.perception.flow_range import range_from_flow, range_to_points
     seq = make_sequence("spheres", seed=0)
     cam = camera_model(K=seq.K)
     result = range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam, ref=0)

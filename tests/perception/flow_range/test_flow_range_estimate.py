@@ -1,4 +1,4 @@
-"""Range from image flow: exact closed form, rendered scenes, masks, confidence, fusion."""
+"""Range from image flow end to end (perception.flow_range.estimate): rendered scenes, masks, confidence, fusion."""
 
 from __future__ import annotations
 
@@ -12,103 +12,8 @@ from calgraph.estimation.geometry import camera_model, transform_from_twist
 from calgraph.perception.flow_range import (
     CameraVelocity,
     Invalid,
-    estimate_noise_sigma,
-    fuse_inverse_range,
-    inverse_range_from_derivatives,
-    motion_field,
     range_from_flow,
-    range_to_points,
 )
-
-H, W = 90, 120
-
-
-def _hat(w):
-    return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-
-
-def _plane_image(rays_cam, t, omega, v, waves):
-    """Intensity seen along camera rays (..., 3) at time t (complex-safe), and the true range at t = 0.
-
-    The camera starts at the world origin and moves to first order in t
-    (R = I + t hat(omega), c = t v): the same derivative at t = 0 as the
-    exponential motion. The scene is the plane n . X = 3 with a sum-of-
-    sinusoids texture on the world point.
-    """
-    n = np.array([0.1, -0.3, 1.0]) / np.linalg.norm([0.1, -0.3, 1.0])
-    R = np.eye(3) + t * _hat(omega)
-    c = t * v
-    dw = rays_cam @ R.T
-    lam = (3.0 - n @ c) / (dw @ n)
-    X = c + lam[..., None] * dw
-    intensity = sum(A * np.sin(X @ k + ph) for k, ph, A in waves)
-    return intensity, (lam * np.sqrt(np.sum(rays_cam * rays_cam, axis=-1))).real
-
-
-def _exact_derivatives(rays_fn, omega, v, seed=0):
-    """Ix, Iy, It by complex-step differentiation (exact to rounding) and the true range."""
-    rng = np.random.default_rng(seed)
-    waves = [(rng.normal(size=3) * 4.0, rng.uniform(0, 6), rng.uniform(0.5, 1.0)) for _ in range(4)]
-    cols, rows = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    h = 1e-30
-
-    def img(dc=0.0, dr=0.0, dt=0.0):
-        return _plane_image(rays_fn(cols + dc, rows + dr), dt, omega, v, waves)
-
-    Ix = img(dc=1j * h)[0].imag / h
-    Iy = img(dr=1j * h)[0].imag / h
-    It = img(dt=1j * h)[0].imag / h
-    return Ix, Iy, It, img()[1]
-
-
-OMEGA = np.array([0.01, -0.02, 0.005])
-V = np.array([0.05, 0.02, 0.03])
-
-
-def test_closed_form_recovers_range_to_machine_precision_pinhole():
-    K = np.array([[120.0, 0.0, 64.0], [0.0, 118.0, 50.0], [0.0, 0.0, 1.0]])
-    Kinv = np.linalg.inv(K)
-
-    def rays(c, r):
-        return np.stack([c, r, np.ones_like(c)], axis=-1) @ Kinv.T
-
-    Ix, Iy, It, truth = _exact_derivatives(rays, OMEGA, V)
-    rot, trans = motion_field(camera_model(K=K), (H, W), CameraVelocity(OMEGA, V))
-    rel = np.abs(1.0 / inverse_range_from_derivatives(Ix, Iy, It, rot, trans) - truth) / truth
-    assert np.nanmedian(rel) < 1e-13
-    assert np.nanpercentile(rel, 99) < 1e-11
-
-
-def test_closed_form_recovers_range_to_machine_precision_spherical():
-    theta_axis = np.linspace(-0.5, 0.5, W)
-    phi_axis = np.linspace(0.35, -0.35, H)
-    dth, dph = theta_axis[1] - theta_axis[0], phi_axis[1] - phi_axis[0]
-
-    def rays(c, r):
-        th, ph = theta_axis[0] + c * dth, phi_axis[0] + r * dph
-        return np.stack([np.cos(ph) * np.sin(th), -np.sin(ph), np.cos(ph) * np.cos(th)], axis=-1)
-
-    Ix, Iy, It, truth = _exact_derivatives(rays, OMEGA, V, seed=1)
-    cam = camera_model(theta=theta_axis, phi=phi_axis)
-    rot, trans = motion_field(cam, (H, W), CameraVelocity(OMEGA, V))
-    rel = np.abs(1.0 / inverse_range_from_derivatives(Ix, Iy, It, rot, trans) - truth) / truth
-    assert np.nanmedian(rel) < 1e-12
-    assert np.nanpercentile(rel, 99) < 1e-10
-
-
-@pytest.fixture(scope="module")
-def planes():
-    return make_sequence("planes", seed=0)
-
-
-@pytest.fixture(scope="module")
-def spheres():
-    return make_sequence("spheres", seed=0)
-
-
-@pytest.fixture(scope="module")
-def spheres_spherical():
-    return make_sequence("spheres", model="spherical", seed=0)
 
 
 def _rel_error(result, seq):
@@ -147,21 +52,6 @@ def test_motion_beyond_a_pixel_needs_the_pyramid():
     three = range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam, pyramid_levels=3)
     assert np.nanmedian(_rel_error(one, seq)) > 0.2
     assert np.nanmedian(_rel_error(three, seq)) < 0.05
-
-
-def test_pinhole_fast_path_matches_the_general_jacobian():
-    from calgraph.perception.flow_range import _pinhole_flow_components
-
-    K = np.array([[150.0, 0.3, 80.0], [0.0, 148.0, 60.0], [0.0, 0.0, 1.0]])
-    cam = camera_model(K=K)
-    rot, trans = motion_field(cam, (40, 50), CameraVelocity(OMEGA, V))  # through d pi / dP
-    cols, rows = np.meshgrid(np.arange(50.0), np.arange(40.0))
-    yn = (rows - 60.0) / 148.0
-    xn = (cols - 80.0 - 0.3 * yn) / 150.0
-    (r0, r1), (t0, t1) = _pinhole_flow_components(K, xn, yn, OMEGA, V)  # Longuet-Higgins & Prazdny
-    scale = np.abs(rot).max() + np.abs(trans).max()
-    for a, b in ((rot[..., 0], r0), (rot[..., 1], r1), (trans[..., 0], t0), (trans[..., 1], t1)):
-        assert np.abs(a - b).max() < 1e-6 * scale
 
 
 def test_spherical_and_pinhole_models_agree_on_the_same_scene(spheres, spheres_spherical):
@@ -256,15 +146,6 @@ def test_fusing_frames_lowers_the_error(planes):
     assert np.nanmedian(four.inv_range_std_per_m) < np.nanmedian(one.inv_range_std_per_m)
 
 
-def test_fuse_inverse_range_is_the_inverse_variance_mean():
-    a, b = np.array([[0.5, 0.2]]), np.array([[0.4, np.nan]])
-    sa, sb = np.array([[0.1, 0.1]]), np.array([[0.2, 0.2]])
-    fused, std = fuse_inverse_range([a, b], [sa, sb])
-    assert fused[0, 0] == pytest.approx((0.5 / 0.01 + 0.4 / 0.04) / (1 / 0.01 + 1 / 0.04))
-    assert std[0, 0] == pytest.approx((1 / 0.01 + 1 / 0.04) ** -0.5)
-    assert fused[0, 1] == pytest.approx(0.2) and std[0, 1] == pytest.approx(0.1)
-
-
 def test_known_velocity_and_poses_give_the_same_range(planes):
     cam = camera_model(K=planes.K)
     by_pose = range_from_flow(planes.frames, cam, T_world_cam=planes.T_world_cam)
@@ -295,38 +176,3 @@ def test_bad_input_is_named(planes):
         range_from_flow(planes.frames, cam, T_world_cam=planes.T_world_cam[:3])
     with pytest.raises(InputError, match="3x3"):
         camera_model(K=np.eye(2))
-
-
-def test_range_to_points_lands_on_the_scene_planes(planes):
-    # The true range of the first frame, lifted to world points, lies on the three planes of the scene.
-    pts = range_to_points(planes.range_m[0], planes.K, planes.T_world_cam[0])
-    assert pts.shape == (120 * 160, 3)
-    planes_nd = [((0, -1, 0), -1.0), ((0, 0, -1), -6.0), (np.array([0.95, 0, -0.31]) / np.hypot(0.95, 0.31), None)]
-    dists = []
-    for n, c in planes_nd:
-        n = np.asarray(n, float)
-        c = n @ np.array([-1.2, 0.0, 2.5]) if c is None else c
-        dists.append(np.abs(pts @ n - c))
-    assert np.max(np.min(dists, axis=0)) < 1e-9
-    # And from a moved camera: the world points of frame 3 lie on the same planes.
-    pts3 = range_to_points(planes.range_m[3], planes.K, planes.T_world_cam[3])
-    d3 = [
-        np.abs(pts3 @ np.asarray(n, float) - (n @ np.array([-1.2, 0.0, 2.5]) if c is None else c)) for n, c in planes_nd
-    ]
-    assert np.max(np.min(d3, axis=0)) < 1e-9
-
-
-def test_scene_placed_in_a_world_frame_gives_points_in_that_frame(planes):
-    T_world_scene = transform_from_twist([0.1, -0.4, 0.2, 3.0, -1.0, 0.5])
-    moved = make_sequence("planes", seed=0, frames=3, T_world_scene=T_world_scene)
-    np.testing.assert_array_equal(moved.frames, planes.frames[:3])
-    pts_scene = range_to_points(planes.range_m[0], planes.K, planes.T_world_cam[0])
-    pts_world = range_to_points(moved.range_m[0], moved.K, moved.T_world_cam[0])
-    np.testing.assert_allclose(pts_world, pts_scene @ T_world_scene[:3, :3].T + T_world_scene[:3, 3], atol=1e-9)
-
-
-def test_noise_estimate_matches_the_added_noise():
-    rng = np.random.default_rng(7)
-    cols, rows = np.meshgrid(np.arange(200.0), np.arange(150.0))
-    smooth = 0.5 + 0.2 * np.sin(cols / 9.0) * np.cos(rows / 13.0)
-    assert estimate_noise_sigma(smooth + rng.normal(0, 0.02, smooth.shape)) == pytest.approx(0.02, rel=0.05)
