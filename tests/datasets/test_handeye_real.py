@@ -85,6 +85,7 @@ def test_read_pose_stream_sorts_dedups_and_names_bad_lines(tmp_path: Path) -> No
         read_pose_stream(zp, "d/none.csv")
 
 
+@pytest.mark.slow
 def test_st_handeye_calib_a(shared_datasets: Path) -> None:
     from calgraph.datasets.handeye_real import _calib_a_session
 

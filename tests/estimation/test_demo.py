@@ -9,6 +9,9 @@ from calgraph.estimation.demo import run_demo
 from calgraph.estimation.state import SharedState
 from calgraph.estimation.state.rerun_sink import open_recording, read_entity_rows
 
+#: the whole end-to-end pipeline runs for these tests (several seconds each)
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):

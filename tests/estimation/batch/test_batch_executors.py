@@ -14,6 +14,7 @@ from test_trials import closed_form_line
 from calgraph.estimation import batch
 
 
+@pytest.mark.slow
 def test_40_handeye_trials_inprocess_and_on_a_dask_local_cluster_give_identical_records() -> None:
     pytest.importorskip("dask.distributed")
     spec = batch.parse_spec(

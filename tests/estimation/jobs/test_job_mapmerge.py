@@ -13,6 +13,7 @@ def noisy_scene():
     return make_scene(1)
 
 
+@pytest.mark.slow
 def test_cli_json_recording_and_exit_codes(cli, tmp_path, noisy_scene):
     f = tmp_path / "maps.json"
     write_mapmerge_json(f, noisy_scene)

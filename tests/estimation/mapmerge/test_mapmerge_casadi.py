@@ -4,6 +4,7 @@ import pytest
 from calgraph.estimation import mapmerge as mm
 
 
+@pytest.mark.slow
 def test_factor_graph_equals_casadi_optimum(noisy_scene):
     p = noisy_scene
     m = mm.match_maps(p.map_a, p.map_b)

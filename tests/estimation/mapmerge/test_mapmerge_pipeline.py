@@ -87,6 +87,7 @@ def test_an_estimate_outside_the_prior_gate_is_refused(noisy_scene):
     gtsam_data_dir() is None or not (gtsam_data_dir() / "victoriaPark_reduced_1k.g2o").exists(),
     reason="gtsam Data/ not shipped",
 )
+@pytest.mark.slow
 def test_victoria_park_split_planar_merge():
     from calgraph import datasets
 

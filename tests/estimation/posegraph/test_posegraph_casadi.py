@@ -25,6 +25,7 @@ def test_gtsam_optimum_equals_casadi_from_the_same_start(name):
         np.testing.assert_allclose(sol.poses[v][:3], cs.poses[v][:3], atol=1e-4)
 
 
+@pytest.mark.slow
 def test_gtsam_optimum_equals_casadi_on_tinygrid3d(shared_datasets):
     g = read_g2o(shared_datasets / "posegraph" / "tinyGrid3D.g2o")
     sol = solve_posegraph(g, init="file")
