@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,12 +17,6 @@ from calgraph.estimation.cli import main
 # Property tests draw the same examples on every run (randomness from an explicit seed, never the clock).
 settings.register_profile("calgraph", derandomize=True)
 settings.load_profile("calgraph")
-
-# Test helper modules shared by test folders (handeye_sim, imported as a top-level module by the hand/eye
-# tests in tests/estimation/ and tests/estimation/jobs/).
-_HELPERS = str(Path(__file__).resolve().parent / "estimation")
-if _HELPERS not in sys.path:
-    sys.path.insert(0, _HELPERS)
 
 
 @dataclass

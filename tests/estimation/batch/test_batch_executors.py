@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 from batch_helpers import linear_fit_spec as _spec
-from test_trials import closed_form_line
+from test_batch_trials import closed_form_line
 
 from calgraph.estimation import batch
 

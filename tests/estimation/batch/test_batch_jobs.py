@@ -45,7 +45,7 @@ def test_registry_and_module_function_jobs_do_not_ask_resolve_job(monkeypatch: p
     asked: list[str] = []
     monkeypatch.setattr(jobs, "resolve_job", lambda name: asked.append(name))
     batch.parse_spec({"job": "linear_fit"})
-    batch.parse_spec({"job": "calgraph.estimation.trials:linear_fit_trial"})
+    batch.parse_spec({"job": "calgraph.estimation.batch.trials:linear_fit_trial"})
     assert asked == []
     with pytest.raises(InputError):
         batch.parse_spec({"job": "no_such_job"})

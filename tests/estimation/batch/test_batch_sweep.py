@@ -15,8 +15,8 @@ import pytest
 from batch_helpers import linear_fit_spec as _spec
 
 from calgraph.estimation import batch
+from calgraph.estimation.batch.trials import linear_fit_trial
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.trials import linear_fit_trial
 
 ROOT = Path(__file__).resolve().parents[3]
 

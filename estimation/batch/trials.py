@@ -1,4 +1,4 @@
-"""Monte Carlo trial functions for :data:`estimation.batch.TASKS`: pure functions of parameters and a seed.
+"""Monte Carlo trial functions for :data:`calgraph.estimation.batch.TASKS`: pure functions of parameters and a seed.
 
 Each takes keyword arguments only (``seed`` plus its parameters, with defaults) and returns a flat
 dict of numbers, so that a sweep (``calgraph batch``) can run it anywhere and summarise the results.

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from calgraph.estimation.batch.trials import linear_fit_trial
 from calgraph.estimation.errors import DegenerateError
-from calgraph.estimation.trials import linear_fit_trial
 
 
 def closed_form_line(seed: int, n: int, sigma: float, slope: float, intercept: float) -> tuple[float, float]:
