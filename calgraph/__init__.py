@@ -14,8 +14,9 @@ loaded on first use.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
+
+from calgraph import _lazy
 
 __version__ = "0.1.0"
 
@@ -52,13 +53,8 @@ __all__ = ["__version__", *_PUBLIC]
 
 
 def __getattr__(name: str) -> Any:
-    if name in _PUBLIC:
-        module, attr = _PUBLIC[name].split(":")
-        value = getattr(importlib.import_module(module), attr)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'calgraph' has no attribute {name!r}")
+    return _lazy.load(__name__, _PUBLIC, name)
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_PUBLIC))
+    return _lazy.names(__name__, _PUBLIC)

@@ -8,7 +8,7 @@ local z axis and the next joint sits at ``Tz(d_i) Tx(a_i) Rx(alpha_i)``, so
 is the flange.
 
 A session samples camera views of the chessboard exactly as
-:mod:`datasets.handeye_synth` does, turns each into the hand pose that
+:mod:`calgraph.datasets.handeye_synth` does, turns each into the hand pose that
 produces it, and keeps it only if inverse kinematics reaches it inside the
 joint limits with every joint above the table (z > 0). The true hand poses
 are then the forward kinematics of the true joints, so ``truth.T_base_hand``
@@ -259,7 +259,7 @@ def make_arm_session(
 ) -> HandEyeData:
     """A seeded hand/eye session on a simulated UR5-like arm.
 
-    Parameters are as in :func:`datasets.handeye_synth.make_random_session`,
+    Parameters are as in :func:`calgraph.datasets.handeye_synth.make_random_session`,
     plus ``joint_sigma_rad`` (noise on joints propagated through forward
     kinematics instead of pose noise; ``sigmas.hand_*`` are then replaced by
     the RMS per-axis equivalent) and ``dh`` (the arm). ``data.joints`` holds

@@ -1,6 +1,6 @@
 """Seeded synthetic planning problems: random polygon maps and moving-obstacle scenes.
 
-Every generator returns a plain dict in the JSON schema of :mod:`planning.problem`
+Every generator returns a plain dict in the JSON schema of :mod:`calgraph.planning.problem`
 (``{"obstacles": ..., "start": ..., "goal": ..., ...}``), so a dataset, a file and
 a hand-written problem go through the same parser. Units: metres, seconds, m/s.
 """

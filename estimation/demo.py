@@ -7,7 +7,7 @@ Nothing here is special-purpose maths: every stage calls the library
 function a user would call. :func:`run_demo` strings them together; copy it
 to build your own pipeline.
 
-Story (see :mod:`datasets.demo_world`): calibrate the hand camera; at each
+Story (see :mod:`calgraph.datasets.demo_world`): calibrate the hand camera; at each
 view point measure range from image flow and turn it into a point cloud;
 cluster the clouds into object centres (the local maps); merge the two
 areas' maps; close the loop in the base's pose graph; plan among the merged

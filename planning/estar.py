@@ -3,7 +3,7 @@
 Model
 -----
 Obstacles are polygons translating along piecewise-linear offset paths
-(:class:`~planning.problem.MovingObstacle`; constant velocity is one unbounded
+(:class:`~calgraph.planning.problem.MovingObstacle`; constant velocity is one unbounded
 piece). The robot is a point (obstacles grown by the robot radius) that moves
 along straight legs at one of m discrete speeds ``v_1..v_m`` (the paper's
 extension of the single speed ``v``), and, if allowed, waits in place. Time
@@ -29,7 +29,7 @@ equation is linear: ``tau = -|d|^2 / (2 d . u)`` when ``d . u < 0``. Roots are
 computed in the cancellation-free form ``q = -(b + sign(b) sqrt(disc))``,
 ``tau = q / a`` and ``c / q``. Only convex corners of obstacles are
 candidates (the robot wraps around them); for static obstacles the exact
-tangency test of :mod:`planning.vstar` prunes further.
+tangency test of :mod:`calgraph.planning.vstar` prunes further.
 
 The goal (at each speed) is always a candidate; with waiting allowed, so is
 staying at ``w`` for each of ``wait_durations_s`` (a discretisation: waiting is
@@ -42,7 +42,7 @@ A leg from ``(w, t0)`` to ``(x, t1)`` is tested against obstacle ``i`` in the
 obstacle's own frame: there the robot moves along ``w + r (s - t0) - o_i(s)``,
 which is a straight segment on each interval where ``o_i`` is linear. Legs are
 split at every waypoint time, and each relative segment gets the static test
-of :func:`planning.geometry.segments_blocked` (grazing allowed, interiors
+of :func:`calgraph.planning.geometry.segments_blocked` (grazing allowed, interiors
 refused). This is exact up to the geometric tolerance.
 
 Search
@@ -276,7 +276,7 @@ class MovingScene:
         return cv[vi], best[vi, si], speeds[si]
 
     def tangent_static(self, w: FloatArray, idx: NDArray[np.intp]) -> NDArray[np.bool_]:
-        """Tangency test (:func:`planning.geometry.tangency`) for vertices of static obstacles; True for moving ones."""
+        """Tangency test (:func:`~calgraph.planning.geometry.tangency`) of static obstacles' vertices; True for moving ones."""
         v = self.V[idx] + self.D[self.obs[idx], 0]
         a = self.V[self.nxt[idx]] - self.V[idx]
         b = self.V[self.prv[idx]] - self.V[idx]

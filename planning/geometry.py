@@ -293,7 +293,7 @@ def tangency(d: FloatArray, a: FloatArray, b: FloatArray, tol: float) -> NDArray
     Returns
     -------
     (M,) bool, False where the line separates the two neighbours (it cuts into the obstacle at the vertex).
-    This is the exact form of Theorem 1 of Alexopoulos & Griffin (1992), see :mod:`planning.vstar`.
+    This is the exact form of Theorem 1 of Alexopoulos & Griffin (1992), see :mod:`calgraph.planning.vstar`.
     """
     L = np.hypot(d[:, 0], d[:, 1])
     L = np.where(L > 0, L, 1.0)

@@ -11,7 +11,7 @@ before the first and after the last waypoint); a plain vertex list is a static o
 ``"speed": v`` (m/s), optional ``"speeds": [v1, ...]`` (the robot may use any of these discrete
 speeds on each straight leg) and ``"allow_wait": bool`` (default true).
 
-Every field is validated; errors are :class:`~estimation.errors.InputError` naming the file
+Every field is validated; errors are :class:`~calgraph.estimation.errors.InputError` naming the file
 and the field.
 """
 

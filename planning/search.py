@@ -1,8 +1,8 @@
 """Best-first graph search (Dijkstra, or A* with a consistent heuristic) over numbered nodes, and path tracing.
 
 One loop for every planner that searches an explicit graph: the full
-visibility graph (:mod:`planning.vgraph`) and V*GRAPH's eager mode
-(:mod:`planning.vstar`). Nodes are ``0..M-1``; successors come from a
+visibility graph (:mod:`calgraph.planning.vgraph`) and V*GRAPH's eager mode
+(:mod:`calgraph.planning.vstar`). Nodes are ``0..M-1``; successors come from a
 callback, so the graph can be generated lazily.
 """
 

@@ -4,7 +4,7 @@ The visibility graph (Lozano-Perez & Wesley 1979; the VGRAPH of Alexopoulos &
 Griffin 1992, section II) joins every pair of mutually visible vertices. It
 contains a shortest path between any two free points once the start and goal
 are joined to the vertices they see. Built once per map, in
-O(N^2) segment tests (vectorised, see :mod:`planning.geometry`); a query adds
+O(N^2) segment tests (vectorised, see :mod:`calgraph.planning.geometry`); a query adds
 2N + 1 tests and one graph search.
 """
 

@@ -53,7 +53,7 @@ the list is tested together with the next open entries (``batch``).
 
 Per-map work
 ------------
-:class:`VStarPlanner` keeps the :class:`~planning.geometry.ObstacleMap` (edge
+:class:`VStarPlanner` keeps the :class:`~calgraph.planning.geometry.ObstacleMap` (edge
 arrays, convex-corner flags, STRtree). With ``cache=True`` vertex-to-vertex
 visibility results, which do not depend on the query, are kept across
 queries on the same map.
@@ -83,7 +83,7 @@ class VStarPlanner:
     Parameters
     ----------
     omap
-        The inflated, merged obstacles (see :func:`planning.problem.obstacle_map`).
+        The inflated, merged obstacles (see :func:`calgraph.planning.problem.obstacle_map`).
     cache
         Memoise visibility results between vertices across queries (they do
         not depend on the query).
@@ -329,7 +329,7 @@ class VStarPlanner:
 
 
 def plan_static(problem: StaticProblem, *, algorithm: str = "vstar", join: str = "mitre") -> PlanResult:
-    """Plan a :class:`~planning.problem.StaticProblem` with ``"vstar"``, ``"vgraph"`` (Dijkstra) or ``"astar"``.
+    """Plan a :class:`~calgraph.planning.problem.StaticProblem`: ``"vstar"``, ``"vgraph"`` (Dijkstra) or ``"astar"``.
 
     This is the one-call API: it inflates and merges the obstacles, checks
     start and goal, and runs the chosen planner.

@@ -18,8 +18,9 @@ graph modules import gtsam, :mod:`.casadi` imports casadi, :mod:`.opencv` import
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any
+
+from calgraph import _lazy
 
 if TYPE_CHECKING:
     from calgraph.estimation.handeye.casadi import CrossCheck, casadi_handeye
@@ -183,13 +184,8 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    module = _HOME.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
+    return _lazy.load(__name__, _HOME, name)
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+    return _lazy.names(__name__, _HOME)

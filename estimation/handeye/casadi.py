@@ -3,7 +3,7 @@
 The cost is the one :func:`calgraph.estimation.handeye.graph.build_graph` builds:
 ``sum_i rho(||W_c r_i||^2) + 0.5 * sum_i ||W_h Log(H_meas_i^-1 H_i)||^2`` (``rho`` the square, or
 gtsam's Huber / Cauchy cost), written here
-symbolically with :mod:`estimation.casadi_lie` (gtsam's retraction and Logmap) and minimised
+symbolically with :mod:`calgraph.estimation.casadi_lie` (gtsam's retraction and Logmap) and minimised
 by IPOPT from the same start as gtsam (closed-form X, Y; measured hand poses). Variables are
 the tangent-space coordinates of every pose around that start.
 """
@@ -78,13 +78,13 @@ def _solve_sx(residual: Any, n: int, tolerance: float, robust: str | None = None
     """``min sum_f rho(||r_f(x)||^2)`` with IPOPT on a scalar (SX) expression graph.
 
     ``residual(x)`` returns a list of per-factor whitened residual blocks; ``rho`` is the
-    plain square (the least-squares cost of :func:`estimation.casadi_lie.solve_least_squares`)
+    plain square (the least-squares cost of :func:`calgraph.estimation.casadi_lie.solve_least_squares`)
     unless a robust kernel is given, which applies to the station blocks (every other block, see
     :func:`casadi_handeye`).
 
-    Same problem as :func:`estimation.casadi_lie.solve_least_squares`, built with ``SX`` (much
+    Same problem as :func:`calgraph.estimation.casadi_lie.solve_least_squares`, built with ``SX`` (much
     faster here: the residual is thousands of small scalar operations), solved by
-    :func:`estimation.casadi_lie.minimize`.
+    :func:`calgraph.estimation.casadi_lie.minimize`.
     """
     x = ca.SX.sym("x", n)
     blocks = residual(x)

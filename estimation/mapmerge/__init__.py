@@ -55,8 +55,9 @@ loaded from their modules on first use (gtsam only with the factor graph).
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any
+
+from calgraph import _lazy
 
 if TYPE_CHECKING:
     from calgraph.estimation.mapmerge.casadi import cross_check_casadi
@@ -152,12 +153,8 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    if name in _PUBLIC:
-        value = getattr(importlib.import_module(f"{__name__}.{_PUBLIC[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return _lazy.load(__name__, _PUBLIC, name)
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_PUBLIC))
+    return _lazy.names(__name__, _PUBLIC)

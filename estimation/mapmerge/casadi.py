@@ -26,7 +26,7 @@ def cross_check_casadi(
     Objective: ``sum rho(||W_a (a_i - L)||) + rho(||W_b (T^{-1} L - b_j)||)``
     with ``W = chol(C)^{-1}`` and gtsam's Huber / Cauchy ``rho`` (or
     ``e^2 / 2``). Poses are perturbed as gtsam retracts them
-    (:func:`estimation.casadi_lie.perturbed_pose`; ``(x, y, theta)`` for Pose2).
+    (:func:`calgraph.estimation.casadi_lie.perturbed_pose`; ``(x, y, theta)`` for Pose2).
 
     Returns ``rot_diff_deg``, ``trans_diff_m`` (CasADi vs gtsam), ``landmark_diff_m``,
     ``cost_casadi``, ``cost_gtsam`` (gtsam's ``graph.error`` at its optimum).

@@ -26,7 +26,7 @@ __all__ = ["HypothesisSet", "generate_hypotheses", "kabsch_batch"]
 def kabsch_batch(A: FloatArray, B: FloatArray) -> FloatArray:
     """Rigid transforms (H, 4, 4) taking minimal sets ``B`` (H, k, d) onto ``A`` (H, k, d), unweighted.
 
-    The batched form of :func:`estimation.alignment.umeyama` for the many
+    The batched form of :func:`calgraph.estimation.geometry.umeyama` for the many
     minimal-set hypotheses (tested against it); degenerate sets are the
     caller's to avoid.
     """

@@ -15,8 +15,9 @@ use, so ``calgraph.estimation.posegraph.graph`` (and the file formats) never pul
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING, Any
+
+from calgraph import _lazy
 
 if TYPE_CHECKING:
     from calgraph.estimation.posegraph.build import (
@@ -134,12 +135,8 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    if name in _PUBLIC:
-        value = getattr(importlib.import_module(f"{__name__}.{_PUBLIC[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return _lazy.load(__name__, _PUBLIC, name)
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_PUBLIC))
+    return _lazy.names(__name__, _PUBLIC)

@@ -9,9 +9,9 @@ Importing this package is cheap: the Rerun sink (and Rerun) is loaded on first u
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
+from calgraph import _lazy
 from calgraph.estimation.state.layout import (
     GRID,
     VIEWS,
@@ -43,7 +43,7 @@ from calgraph.estimation.state.store import (
 )
 
 #: names of the Rerun sink, imported on first access (they need Rerun)
-_SINK = ("RerunSink", "open_recording", "make_blueprint", "read_entity_rows")
+_SINK = {name: "rerun_sink" for name in ("RerunSink", "open_recording", "make_blueprint", "read_entity_rows")}
 
 __all__ = [
     "ROOTS",
@@ -76,12 +76,8 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    if name in _SINK:
-        value = getattr(importlib.import_module("calgraph.estimation.state.rerun_sink"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'calgraph.estimation.state' has no attribute {name!r}")
+    return _lazy.load(__name__, _SINK, name)
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_SINK))
+    return _lazy.names(__name__, _SINK)

@@ -41,7 +41,7 @@ z-depth. ``J`` is the only model-specific part:
 Singular points of (*): ``g . u_trans_unit = 0`` (no texture, gradient
 orthogonal to the translational flow: the aperture problem, or the focus of
 expansion/contraction where ``u_trans_unit = 0``), zero translation (no
-range information at all, :class:`~estimation.errors.DegenerateError`), and
+range information at all, :class:`~calgraph.estimation.errors.DegenerateError`), and
 estimates that are negative or indistinguishable from infinity. They are
 masked with a reason code (:class:`Invalid`) and every pixel carries the
 standard deviation of its inverse range propagated from the image noise.
