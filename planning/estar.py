@@ -276,7 +276,7 @@ class MovingScene:
         return cv[vi], best[vi, si], speeds[si]
 
     def tangent_static(self, w: FloatArray, idx: NDArray[np.intp]) -> NDArray[np.bool_]:
-        """Tangency test (:func:`~calgraph.planning.geometry.tangency`) of static obstacles' vertices; True for moving ones."""
+        """Tangency (:func:`~calgraph.planning.geometry.tangency`) at static obstacles' vertices, True at moving."""
         v = self.V[idx] + self.D[self.obs[idx], 0]
         a = self.V[self.nxt[idx]] - self.V[idx]
         b = self.V[self.prv[idx]] - self.V[idx]
