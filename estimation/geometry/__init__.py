@@ -3,6 +3,7 @@
 - :mod:`.lie`: SO(3), SE(3), SE(2): exp, log, compose, invert, mean, angles, quaternions, pose errors.
 - :mod:`.camera`: pinhole (with plumb-bob distortion) and spherical camera models, projection.
 - :mod:`.stereo`: rectified stereo projection, triangulation and its covariance.
+- :mod:`.alignment`: least-squares similarity/rigid alignment of point sets (Umeyama, Kabsch).
 
 numpy <-> gtsam types are in :mod:`calgraph.estimation.conversions`.
 """
