@@ -31,7 +31,8 @@ Optional extensions (written by :func:`save_handeye_json` so that every
 ``"truth"`` (``{"X": 4x4, "Y": 4x4, "hand_poses": [4x4, ...], "outliers":
 [bool, ...]}``, synthetic data only).
 
-Validation is strict: unknown keys, wrong shapes, non-numbers, NaN/inf,
+Validation is strict: unknown or misplaced keys (named by their path, e.g. ``sigmas.rot``,
+with where they belong and the keys accepted there), wrong shapes, non-numbers, NaN/inf,
 rotation blocks that are not orthonormal (|R^T R - I| > 1e-6), mismatched
 station counts and fewer than 3 stations raise :class:`InputError` naming
 the file and the field (e.g. ``hand_poses[3]``); malformed JSON names the
@@ -50,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import write_atomic
+from calgraph.estimation.files import check_keys, write_atomic
 from calgraph.estimation.geometry import as_transform
 from calgraph.estimation.handeye.data import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
 
@@ -60,7 +61,8 @@ MIN_STATIONS = 3
 
 FloatArray = NDArray[np.float64]
 
-_KEYS = {
+#: the keys of each level of the format, in the documented order
+_KEYS = (
     "setup",
     "hand_poses",
     "camera_poses",
@@ -74,8 +76,8 @@ _KEYS = {
     "joints",
     "source",
     "truth",
-}
-_SIGMA_KEYS = {
+)
+_SIGMA_KEYS = (
     "rot_deg",
     "trans_m",
     "hand_rot_deg",
@@ -84,7 +86,9 @@ _SIGMA_KEYS = {
     "cam_trans_m",
     "point_m",
     "pixel_px",
-}
+)
+_TRUTH_KEYS = ("X", "Y", "hand_poses", "outliers")
+_TOP = "at the top level of the file"
 
 
 class _Ctx:
@@ -145,9 +149,7 @@ def _per_station_points(ctx: _Ctx, obj: dict[str, Any], key: str, m: int, dim: i
 def _sigmas(ctx: _Ctx, value: Any) -> HandEyeSigmas:
     if not isinstance(value, dict):
         raise ctx.error('expected an object like {"rot_deg": 0.1, "trans_m": 0.001}', "sigmas")
-    unknown = set(value) - _SIGMA_KEYS
-    if unknown:
-        raise ctx.error(f"unknown keys {sorted(unknown)}; allowed: {sorted(_SIGMA_KEYS)}", "sigmas")
+    check_keys(value, _SIGMA_KEYS, where="sigmas", path=ctx.path, belongs=dict.fromkeys(_KEYS, _TOP))
     v: dict[str, float] = {}
     for k, x in value.items():
         f = float(_numbers(ctx, x, (), f"sigmas.{k}"))
@@ -182,9 +184,13 @@ def handeye_from_dict(obj: Any, path: str | os.PathLike[str] | None = None) -> H
     ctx = _Ctx(None if path is None else str(path))
     if not isinstance(obj, dict):
         raise ctx.error(f"expected a JSON object at the top level, got {type(obj).__name__}")
-    unknown = set(obj) - _KEYS
-    if unknown:
-        raise ctx.error(f"unknown keys {sorted(unknown)}; allowed: {sorted(_KEYS)}")
+    check_keys(
+        obj,
+        _KEYS,
+        path=ctx.path,
+        belongs=dict.fromkeys(_SIGMA_KEYS, "inside sigmas")
+        | dict.fromkeys(("X", "Y", "outliers"), "inside truth (synthetic data only)"),
+    )
     setup = obj.get("setup")
     if setup not in SETUPS:
         raise ctx.error(f"expected one of {list(SETUPS)}, got {json.dumps(setup)}", "setup")
@@ -260,11 +266,17 @@ def handeye_from_dict(obj: Any, path: str | os.PathLike[str] | None = None) -> H
 
 
 def _truth(ctx: _Ctx, value: Any, H: FloatArray) -> HandEyeTruth:
-    if not isinstance(value, dict) or not {"X", "Y"} <= set(value):
+    if not isinstance(value, dict):
         raise ctx.error('expected {"X": 4x4, "Y": 4x4, ...}', "truth")
-    unknown = set(value) - {"X", "Y", "hand_poses", "outliers"}
-    if unknown:
-        raise ctx.error(f"unknown keys {sorted(unknown)}", "truth")
+    check_keys(
+        value,
+        _TRUTH_KEYS,
+        where="truth",
+        path=ctx.path,
+        belongs=dict.fromkeys(set(_KEYS) - set(_TRUTH_KEYS), _TOP) | dict.fromkeys(_SIGMA_KEYS, "inside sigmas"),
+    )
+    if not {"X", "Y"} <= set(value):
+        raise ctx.error('expected {"X": 4x4, "Y": 4x4, ...}', "truth")
     XY = []
     for k in ("X", "Y"):
         try:

@@ -8,7 +8,9 @@ JSON format (``{"maps": [A, B]}``), each map::
 
 and optionally ``"prior_T_a_b": 4x4`` at the top level (a rough odometry
 guess of the transform taking map B's frame to map A's). Points are in their
-own map's frame, metres.
+own map's frame, metres. Any other key, at any level, is an :class:`InputError` naming the
+key's path (e.g. ``maps[0].stereo.focal``), where it belongs if it is a key of another level
+(``"stereo"`` at the top level belongs inside each map), and the keys accepted there.
 
 The types (:class:`~calgraph.estimation.mapmerge.localmap.LocalMap`,
 :class:`~calgraph.estimation.mapmerge.localmap.MapPair`) are in
@@ -24,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import write_atomic
+from calgraph.estimation.files import check_keys, write_atomic
 from calgraph.estimation.geometry import StereoParams, as_transform
 from calgraph.estimation.mapmerge.localmap import FloatArray, LocalMap, MapPair, is_planar
 
@@ -34,6 +36,11 @@ __all__ = [
     "write_mapmerge_json",
     "map_to_json",
 ]
+
+#: the keys of each level of the format, in the documented order
+TOP_KEYS = ("maps", "prior_T_a_b")
+MAP_KEYS = ("points", "point_view", "view_points", "fov_deg", "range_m", "stereo")
+STEREO_KEYS = ("baseline_m", "focal_px", "disparity_sigma_px")
 
 
 def _field(obj: Any, key: str, path: str, where: str) -> Any:
@@ -70,6 +77,15 @@ def parse_map(obj: Any, *, path: str = "<input>", where: str = "maps[0]", name: 
     """Validate one map object of the JSON format; :class:`InputError` names the file and field."""
     if not isinstance(obj, dict):
         raise InputError("expected an object", path=path, field=where)
+    in_stereo = f"inside the map's stereo object ({where}.stereo)"
+    top = "at the top level of the file"
+    check_keys(
+        obj,
+        MAP_KEYS,
+        where=where,
+        path=path,
+        belongs={"maps": top, "prior_T_a_b": top} | dict.fromkeys(STEREO_KEYS, in_stereo),
+    )
     pts = _finite_array(_field(obj, "points", path, where), (3,), path, f"{where}.points")
     pv_raw = _field(obj, "point_view", path, where)
     pv = np.asarray(pv_raw)
@@ -106,6 +122,14 @@ def parse_map(obj: Any, *, path: str = "<input>", where: str = "maps[0]", name: 
         s = obj["stereo"]
         if not isinstance(s, dict):
             raise InputError("expected an object", path=path, field=f"{where}.stereo")
+        in_map = f"in the map itself ({where}), not in its stereo object"
+        check_keys(
+            s,
+            STEREO_KEYS,
+            where=f"{where}.stereo",
+            path=path,
+            belongs=dict.fromkeys(MAP_KEYS, in_map) | {"maps": top, "prior_T_a_b": top},
+        )
         stereo = StereoParams(
             baseline_m=_positive(s.get("baseline_m", stereo.baseline_m), path, f"{where}.stereo.baseline_m"),
             focal_px=_positive(s.get("focal_px", stereo.focal_px), path, f"{where}.stereo.focal_px"),
@@ -136,6 +160,15 @@ def read_mapmerge_json(path: str | os.PathLike[str]) -> MapPair:
         raise InputError("file not found", path=p) from None
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON: {exc.msg}", path=p, line=exc.lineno) from None
+    if not isinstance(doc, dict):
+        raise InputError(f"expected a JSON object at the top level, got {type(doc).__name__}", path=p)
+    check_keys(
+        doc,
+        TOP_KEYS,
+        path=p,
+        belongs=dict.fromkeys(MAP_KEYS, "inside each map (maps[0], maps[1])")
+        | dict.fromkeys(STEREO_KEYS, "inside each map's stereo object (maps[0].stereo, maps[1].stereo)"),
+    )
     maps = _field(doc, "maps", p, "$")
     if not isinstance(maps, list) or len(maps) != 2:
         raise InputError("expected a list of exactly two maps [A, B]", path=p, field="maps")

@@ -1,17 +1,22 @@
-"""Writing files so that an interrupted run never leaves a half-written one.
+"""Writing files so that an interrupted run never leaves a half-written one; checking the keys read.
 
 Every output calgraph writes (recordings aside, which :mod:`calgraph.estimation.state.rerun_sink` renames
 itself) goes through :func:`write_atomic`: the data go to a temporary file in the target's
 directory, are flushed to disk, and the temporary file is renamed over the target in one
-step. This module imports nothing from the project but the errors, so every package may use it.
+step. Every JSON (or YAML, or npz) reader checks the keys of each object it reads with
+:func:`check_keys`, so that a key it does not know is an error naming the key's path, where it
+belongs if it is a known key in the wrong place, and the keys accepted there. This module imports
+nothing from the project but the errors, so every package may use it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import difflib
 import math
 import os
 import tempfile
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +24,7 @@ import numpy as np
 
 from calgraph.estimation.errors import InputError
 
-__all__ = ["to_jsonable", "write_atomic"]
+__all__ = ["check_keys", "key_path", "to_jsonable", "write_atomic"]
 
 
 def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, field: str | None = None) -> Path:
@@ -64,3 +69,51 @@ def to_jsonable(x: Any) -> Any:
         v = float(x)
         return v if math.isfinite(v) else None
     return x
+
+
+def key_path(where: str, key: object) -> str:
+    """The path of ``key`` inside the object at ``where`` (``""`` for the top level): ``maps[0].stereo``."""
+    return f"{where}.{key}" if where else str(key)
+
+
+def check_keys(
+    obj: Mapping[Any, Any],
+    accepted: Iterable[str],
+    *,
+    where: str = "",
+    path: str | os.PathLike[str] | None = None,
+    belongs: Mapping[str, str] | None = None,
+) -> None:
+    """Raise :class:`InputError` for the first key of ``obj`` that is not in ``accepted``.
+
+    Parameters
+    ----------
+    obj
+        The object (a parsed JSON object, a YAML mapping, an npz's arrays) whose keys to check.
+    accepted
+        The keys allowed in this object; listed in the message, in this order.
+    where
+        The path of ``obj`` inside the file, e.g. ``"maps[0]"``; ``""`` for the top level. The
+        error's field is the key's path (:func:`key_path`), e.g. ``maps[0].stereo``.
+    path
+        The file, for the message.
+    belongs
+        Keys known elsewhere in the format -> where they belong (e.g. ``{"stereo": "inside each
+        map (maps[0], maps[1])"}``); such a key is reported as misplaced rather than unknown.
+    """
+    allowed = list(accepted)
+    allowed_set = set(allowed)
+    listed = ", ".join(allowed) if allowed else "none"
+    here = f"in {where}" if where else "at the top level"
+    for key in obj:
+        if key in allowed_set:
+            continue
+        name = str(key)
+        field = key_path(where, name)
+        if belongs is not None and name in belongs:
+            message = f"key {name!r} does not belong {here}: it belongs {belongs[name]}; accepted {here}: {listed}"
+        else:
+            close = difflib.get_close_matches(name, allowed, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            message = f"unknown key {name!r}{hint}; accepted {here}: {listed}"
+        raise InputError(message, path=path, field=field)

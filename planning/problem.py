@@ -11,8 +11,9 @@ before the first and after the last waypoint); a plain vertex list is a static o
 ``"speed": v`` (m/s), optional ``"speeds": [v1, ...]`` (the robot may use any of these discrete
 speeds on each straight leg) and ``"allow_wait": bool`` (default true).
 
-Every field is validated; errors are :class:`~calgraph.estimation.errors.InputError` naming the file
-and the field.
+Every field is validated, and a key the format does not know (or one given at the wrong level, such
+as ``"velocity"`` at the top level) is an error naming its path; errors are
+:class:`~calgraph.estimation.errors.InputError` naming the file and the field.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import check_keys
 from calgraph.planning.geometry import ObstacleMap, as_polygon, as_polygons, inflate
 
 __all__ = [
@@ -42,8 +44,10 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-_STATIC_KEYS = {"obstacles", "start", "goal", "robot_radius", "name", "description"}
-_MOVING_KEYS = _STATIC_KEYS | {"speed", "speeds", "allow_wait"}
+#: the keys of each level of the format, in the documented order
+_STATIC_KEYS = ("obstacles", "start", "goal", "robot_radius", "name", "description")
+_MOVING_KEYS = (*_STATIC_KEYS, "speed", "speeds", "allow_wait")
+_OBSTACLE_KEYS = ("vertices", "velocity", "waypoints")
 
 
 def _point(x: Any, field: str, path: str | None) -> FloatArray:
@@ -223,14 +227,17 @@ def problem_from_dict(d: Any, *, path: str | None = None, source: str = "") -> S
     """Parse the JSON schema of the module docstring; strict (unknown keys are errors)."""
     if not isinstance(d, dict):
         raise InputError("expected a JSON object at top level", path=path)
+    # A speed key makes the problem a moving one, so the top level accepts the moving keys.
+    check_keys(
+        d,
+        _MOVING_KEYS,
+        path=path,
+        belongs=dict.fromkeys(_OBSTACLE_KEYS, 'inside a moving obstacle object (obstacles[i]: {"vertices": ...})'),
+    )
     obstacles = d.get("obstacles")
     if not isinstance(obstacles, list):
         raise InputError("expected a list of obstacles", path=path, field="obstacles")
     moving = any(isinstance(o, dict) for o in obstacles) or any(k in d for k in ("speed", "speeds", "allow_wait"))
-    allowed = _MOVING_KEYS if moving else _STATIC_KEYS
-    unknown = sorted(set(d) - allowed)
-    if unknown:
-        raise InputError(f"unknown keys {unknown}; expected some of {sorted(allowed)}", path=path)
     for key in ("start", "goal"):
         if key not in d:
             raise InputError("missing", path=path, field=key)
@@ -247,9 +254,7 @@ def problem_from_dict(d: Any, *, path: str | None = None, source: str = "") -> S
         if not isinstance(o, dict):
             movers.append(MovingObstacle.constant(as_polygon(o, field=f, path=path)))
             continue
-        extra = sorted(set(o) - {"vertices", "velocity", "waypoints"})
-        if extra:
-            raise InputError(f"unknown keys {extra}; expected vertices and velocity or waypoints", path=path, field=f)
+        check_keys(o, _OBSTACLE_KEYS, where=f, path=path, belongs=dict.fromkeys(_MOVING_KEYS, "at the top level"))
         if "vertices" not in o:
             raise InputError("missing", path=path, field=f"{f}.vertices")
         poly = as_polygon(o["vertices"], field=f"{f}.vertices", path=path)

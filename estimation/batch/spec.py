@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import check_keys
 
 __all__ = ["SweepSpec", "Task", "canonical_json", "task_id", "load_spec", "parse_spec"]
 
@@ -118,9 +119,7 @@ def parse_spec(raw: Any, *, path: str | None = None) -> SweepSpec:
 
     if not isinstance(raw, Mapping):
         raise bad(f"a sweep spec is a mapping with keys {', '.join(_SPEC_KEYS)}; got {type(raw).__name__}")
-    unknown = sorted(set(raw) - set(_SPEC_KEYS))
-    if unknown:
-        raise bad(f"unknown key {unknown[0]!r}; expected one of {', '.join(_SPEC_KEYS)}", unknown[0])
+    check_keys(raw, _SPEC_KEYS, path=path, belongs={"start": "inside seeds", "count": "inside seeds"})
     job = raw.get("job")
     if not isinstance(job, str) or not job:
         raise bad("expected the name of a task, a 'module:function' or a calgraph subcommand", "job")
@@ -144,7 +143,7 @@ def parse_spec(raw: Any, *, path: str | None = None) -> SweepSpec:
         if k in params:
             raise bad(f"{k!r} is both a fixed parameter and an axis", f"axes.{k}")
         axes[str(k)] = list(v)
-    seeds = _parse_seeds(raw.get("seeds", [0]), bad)
+    seeds = _parse_seeds(raw.get("seeds", [0]), bad, path)
     reps = raw.get("repetitions", 1)
     if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
         raise bad(f"expected an integer >= 1, got {reps!r}", "repetitions")
@@ -155,11 +154,11 @@ def parse_spec(raw: Any, *, path: str | None = None) -> SweepSpec:
     return spec
 
 
-def _parse_seeds(raw: Any, bad: Callable[[str, str | None], InputError]) -> list[int]:
+def _parse_seeds(raw: Any, bad: Callable[[str, str | None], InputError], path: str | None) -> list[int]:
     if isinstance(raw, Mapping):
-        extra = sorted(set(raw) - {"start", "count"})
-        if extra:
-            raise bad(f"unknown key {extra[0]!r}; expected start and count", f"seeds.{extra[0]}")
+        check_keys(
+            raw, ("start", "count"), where="seeds", path=path, belongs=dict.fromkeys(_SPEC_KEYS, "at the top level")
+        )
         start, count = raw.get("start", 0), raw.get("count")
         for name, v in (("start", start), ("count", count)):
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "count" else 0):

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 
 from calgraph import datasets
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import write_atomic
+from calgraph.estimation.files import check_keys, write_atomic
 from calgraph.estimation.geometry import PinholeCamera, SphericalCamera, camera_model
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
@@ -43,6 +43,9 @@ from calgraph.estimation.state.store import SharedState
 from calgraph.perception.flow_range import range_from_flow
 
 __all__ = ["range_image", "load_npz", "save_range_npy"]
+
+#: the arrays an input npz may hold
+NPZ_KEYS = ("frames", "T_world_cam", "K", "theta", "phi", "range_m")
 
 #: image models of the synthetic range datasets
 MODELS = ("pinhole", "spherical")
@@ -53,8 +56,8 @@ def load_npz(path: str | os.PathLike[str]) -> dict[str, Any]:
 
     Returns ``frames`` (T, H, W), ``T_world_cam`` (T, 4, 4), ``camera`` (a
     camera model) and ``range_m`` (T, H, W) or None. Raises :class:`InputError`
-    naming the file and key for a missing file or key, a bad shape, too few
-    frames, or non-finite values.
+    naming the file and key for a missing file, a missing or unknown key, a bad
+    shape, too few frames, or non-finite values.
     """
     p = Path(path)
     if not p.is_file():
@@ -64,6 +67,7 @@ def load_npz(path: str | os.PathLike[str]) -> dict[str, Any]:
             data = {k: np.asarray(z[k]) for k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         raise InputError(f"not a readable .npz file ({exc})", path=p) from None
+    check_keys(data, NPZ_KEYS, path=p)
     for key in ("frames", "T_world_cam"):
         if key not in data:
             raise InputError(f"missing key {key!r} (have: {', '.join(sorted(data)) or 'none'})", path=p, field=key)

@@ -160,7 +160,7 @@ def test_structure_errors(tmp_path: Path) -> None:
     _raises(tmp_path, doc, "setup", "eye_in_hand")
     doc = _good()
     doc["camera_pose"] = doc.pop("camera_poses")
-    _raises(tmp_path, doc, None, "unknown keys \\['camera_pose'\\]")
+    _raises(tmp_path, doc, "camera_pose", "unknown key 'camera_pose' \\(did you mean 'camera_poses'\\?\\)")
     doc = _good()
     del doc["camera_poses"]
     _raises(tmp_path, doc, None, "missing camera measurements")
@@ -169,8 +169,36 @@ def test_structure_errors(tmp_path: Path) -> None:
     _raises(tmp_path, doc, "sigmas.rot_deg", "> 0")
     doc = _good()
     doc["sigmas"] = {"rot": 1}
-    _raises(tmp_path, doc, "sigmas", "unknown keys")
+    _raises(tmp_path, doc, "sigmas.rot", "unknown key 'rot'.*accepted in sigmas: rot_deg, trans_m, hand_rot_deg")
     _raises(tmp_path, [1, 2], None, "JSON object")
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field", "match"),
+    [
+        # a sigma given at the top level instead of inside sigmas
+        (
+            lambda d: d.update(rot_deg=0.1),
+            "rot_deg",
+            "'rot_deg' does not belong at the top level: it belongs inside sigmas",
+        ),
+        # a top-level key inside sigmas
+        (lambda d: d["sigmas"].update(setup="eye_in_hand"), "sigmas.setup", "it belongs at the top level of the file"),
+        (lambda d: d.update(X=d["truth"]["X"]), "X", "it belongs inside truth"),
+        (lambda d: d["truth"].update(camera_poses=[]), "truth.camera_poses", "belongs at the top level"),
+        (
+            lambda d: d["truth"].update(Z=1),
+            "truth.Z",
+            "unknown key 'Z'; accepted in truth: X, Y, hand_poses, outliers$",
+        ),
+    ],
+)
+def test_misplaced_and_unknown_keys_name_their_path(tmp_path: Path, mutate: Any, field: str, match: str) -> None:
+    doc = _good()
+    assert "truth" in doc and "sigmas" in doc
+    mutate(doc)
+    err = _raises(tmp_path, doc, field, match)
+    assert "accepted" in str(err)
 
 
 def test_missing_file_and_bad_json(tmp_path: Path) -> None:

@@ -73,3 +73,15 @@ def test_yaml_and_json_specs_load_the_same(tmp_path: Path) -> None:
     with pytest.raises(InputError) as e:
         batch.load_spec(tmp_path / "bad.yaml")
     assert e.value.line is not None and e.value.path.endswith("bad.yaml")
+
+
+def test_spec_keys_misplaced_or_unknown_say_where_they_belong() -> None:
+    with pytest.raises(InputError) as e:
+        batch.parse_spec({"job": "linear_fit", "count": 5}, path="sweep.yaml")
+    assert e.value.field == "count"
+    assert "it belongs inside seeds; accepted at the top level: job, params, axes, seeds, repetitions" in str(e.value)
+    with pytest.raises(InputError) as e:
+        batch.parse_spec({"job": "linear_fit", "seeds": {"count": 2, "repetitions": 3}}, path="sweep.yaml")
+    assert e.value.field == "seeds.repetitions" and "belongs at the top level" in str(e.value)
+    with pytest.raises(InputError, match=r"unknown key 'repetition' \(did you mean 'repetitions'\?\)"):
+        batch.parse_spec({"job": "linear_fit", "repetition": 3}, path="sweep.yaml")

@@ -65,6 +65,11 @@ def _write(tmp_path, name, **arrays):
         (lambda a: a.update(frames=a["frames"][:1], T_world_cam=a["T_world_cam"][:1]), 2, "at least 2 frames"),
         (lambda a: a["frames"].__setitem__((2, 5, 6), np.inf), 2, "non-finite"),
         (lambda a: a.update(theta=np.zeros((120, 160))), 2, "not both"),
+        (
+            lambda a: a.update(range=a.pop("range_m")),
+            2,
+            "[range]: unknown key 'range' (did you mean 'range_m'?); accepted",
+        ),
         (lambda a: a.update(T_world_cam=np.stack([np.eye(4)] * 5)), 3, "translate"),
     ],
 )
