@@ -1,4 +1,10 @@
-"""Writing files so that an interrupted run never leaves a half-written one; checking the keys read.
+"""Reading input files with named errors, writing files so that an interrupted run never leaves a
+half-written one, and checking the keys of what was read.
+
+Every text input (JSON, YAML, CSV) is read through :func:`read_text` (and JSON through
+:func:`load_json`): a missing file, a directory, a name too long, unreadable bytes, binary
+content, a file over the size limit or JSON nested too deeply is an :class:`InputError` naming the
+file, never a traceback.
 
 Every output calgraph writes (recordings aside, which :mod:`calgraph.estimation.state.rerun_sink` renames
 itself) goes through :func:`write_atomic`: the data go to a temporary file in the target's
@@ -13,6 +19,8 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import errno
+import json
 import math
 import os
 import tempfile
@@ -24,7 +32,153 @@ import numpy as np
 
 from calgraph.estimation.errors import InputError
 
-__all__ = ["check_keys", "key_path", "to_jsonable", "write_atomic"]
+__all__ = [
+    "MAX_INPUT_BYTES",
+    "MAX_JSON_DEPTH",
+    "check_keys",
+    "check_nesting",
+    "key_path",
+    "load_json",
+    "read_text",
+    "to_jsonable",
+    "write_atomic",
+]
+
+#: default size limit of a text input file (bytes)
+MAX_INPUT_BYTES = 1 << 30
+#: default limit of the nesting depth of a JSON (or YAML) document: lists and objects within each other
+MAX_JSON_DEPTH = 64
+
+
+def read_text(
+    path: str | os.PathLike[str],
+    *,
+    max_bytes: int = MAX_INPUT_BYTES,
+    what: str = "file",
+    field: str | None = None,
+) -> str:
+    """The text of ``path`` (UTF-8), or an :class:`InputError` naming the file for any reason it cannot be.
+
+    Parameters
+    ----------
+    path
+        The file to read.
+    max_bytes
+        Refuse files larger than this (read at most ``max_bytes + 1`` bytes, so a device or a
+        growing file cannot exhaust memory).
+    what
+        What the file is, for the messages (``"sweep spec"``).
+    field
+        The option or field that named the file (e.g. ``--input``), if any.
+    """
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise InputError(f"{what} not found", path=p, field=field) from None
+    except IsADirectoryError:
+        raise InputError(f"is a directory; expected a {what}", path=p, field=field) from None
+    except PermissionError:
+        raise InputError(f"permission denied: cannot read the {what}", path=_short(p), field=field) from None
+    except OSError as exc:
+        reason = "file name too long" if exc.errno == errno.ENAMETOOLONG else (exc.strerror or str(exc))
+        raise InputError(f"cannot read the {what}: {reason}", path=_short(p), field=field) from None
+    if len(raw) > max_bytes:
+        raise InputError(f"the {what} is larger than the limit of {max_bytes} bytes", path=p, field=field)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise InputError(
+            f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); is it a binary file?",
+            path=_short(p),
+            line=line,
+            field=field,
+        ) from None
+
+
+def _short(p: Path) -> str:
+    """The path for a message: names over 255 characters are shortened (the OS refused them anyway)."""
+    s = str(p)
+    return s if len(s) <= 255 else f"{s[:60]}...({len(s)} characters)...{s[-40:]}"
+
+
+def check_nesting(
+    obj: Any,
+    *,
+    max_depth: int = MAX_JSON_DEPTH,
+    max_nodes: int | None = None,
+    path: str | os.PathLike[str] | None = None,
+) -> None:
+    """Raise :class:`InputError` when ``obj`` nests lists/objects deeper than ``max_depth``, holds more
+    than ``max_nodes`` values counting shared parts (YAML aliases) once per use, or contains itself.
+
+    Iterative, and each distinct list or object is visited once, so an alias bomb costs time
+    linear in the file, not in its expansion.
+    """
+    height: dict[int, int] = {}
+    size: dict[int, int] = {}
+    on_path: set[int] = set()
+    stack: list[tuple[Any, int, bool]] = [(obj, 1, False)]
+    while stack:
+        o, d, leaving = stack.pop()
+        if isinstance(o, dict):
+            kids = list(o.values())
+        elif isinstance(o, list):
+            kids = o
+        else:
+            continue
+        i = id(o)
+        if leaving:
+            on_path.discard(i)
+            inner = [c for c in kids if isinstance(c, (dict, list))]
+            height[i] = 1 + max((height[id(c)] for c in inner), default=0)
+            size[i] = 1 + len(kids) - len(inner) + sum(size[id(c)] for c in inner)
+            if max_nodes is not None and size[i] > max_nodes:
+                raise InputError(
+                    f"more than the limit of {max_nodes} values (counting each use of a YAML alias)", path=path
+                )
+            continue
+        if i in on_path:
+            raise InputError("a list or object contains itself (a recursive YAML alias)", path=path)
+        if d + height.get(i, 1) - 1 > max_depth:
+            raise InputError(f"lists and objects nested deeper than the limit of {max_depth}", path=path)
+        if i in height:
+            continue
+        on_path.add(i)
+        stack.append((o, d, True))
+        stack.extend((c, d + 1, False) for c in kids if isinstance(c, (dict, list)))
+
+
+def load_json(
+    path: str | os.PathLike[str],
+    *,
+    max_bytes: int = MAX_INPUT_BYTES,
+    max_depth: int = MAX_JSON_DEPTH,
+    what: str = "file",
+    field: str | None = None,
+) -> Any:
+    """Read and parse a JSON file through :func:`read_text`; bad JSON names its line.
+
+    Raises :class:`InputError` for anything :func:`read_text` refuses, invalid JSON, numbers Python
+    cannot hold (integers of more than 4300 digits) and nesting deeper than ``max_depth``.
+    """
+    text = read_text(path, max_bytes=max_bytes, what=what, field=field)
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(
+            f"invalid JSON: {exc.msg} (column {exc.colno})", path=path, line=exc.lineno, field=field
+        ) from None
+    except RecursionError:
+        raise InputError(
+            f"invalid JSON: lists and objects nested deeper than the limit of {max_depth}", path=path, field=field
+        ) from None
+    except ValueError as exc:  # e.g. an integer literal over sys.get_int_max_str_digits()
+        raise InputError(f"invalid JSON: {exc}", path=path, field=field) from None
+    check_nesting(obj, max_depth=max_depth, path=path)
+    return obj
 
 
 def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, field: str | None = None) -> Path:

@@ -13,6 +13,7 @@ RECORDS = False
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from calgraph.estimation.batch import EXECUTORS
+    from calgraph.estimation.batch.spec import MAX_TASKS
 
     p.add_argument("spec", metavar="SPEC.yaml|json", help="the sweep: job, params, axes, seeds, repetitions")
     p.add_argument(
@@ -31,6 +32,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--results", metavar="OUT.jsonl", help="results file (default: SPEC's name with .jsonl)")
     p.add_argument("--resume", action="store_true", help="skip the tasks already in the results file")
     p.add_argument("--summary", action="store_true", help="also print the median/p90 table of the results")
+    p.add_argument(
+        "--max-tasks",
+        type=int,
+        metavar="N",
+        help=f"refuse specs of more than N tasks, checked before anything is expanded (default {MAX_TASKS})",
+    )
 
 
 def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:

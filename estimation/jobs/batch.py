@@ -11,6 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from calgraph.estimation import batch as sweeps
+from calgraph.estimation.batch.spec import MAX_TASKS
+from calgraph.estimation.errors import InputError
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
 from calgraph.estimation.state.store import SharedState
@@ -35,6 +37,7 @@ def batch(
     results: str | None = None,
     resume: bool = False,
     summary: bool = False,
+    max_tasks: int | None = None,
     seed: int = 0,
     state: SharedState | None = None,
     log: LogFn | None = None,
@@ -46,18 +49,23 @@ def batch(
     ``workers`` (local processes, default 1, or 2 for processes/dask), ``scheduler`` (an existing Dask
     cluster, tcp://HOST:PORT), ``threads`` (LocalCluster workers as threads), ``results`` (the JSON-lines
     file, default SPEC's name with .jsonl), ``resume`` (skip tasks already done), ``summary`` (add the
-    median/p90 table). A progress bar is shown when ``log`` is given. ``seed`` and ``state`` are unused.
+    median/p90 table), ``max_tasks`` (the cap on the spec's task count, checked before anything is
+    expanded; default :data:`calgraph.estimation.batch.spec.MAX_TASKS`). A progress bar is shown
+    when ``log`` is given. ``seed`` and ``state`` are unused.
     """
     _check.text(spec, "spec")
     _check.choice(executor, sweeps.EXECUTORS, "--executor", optional=True)
     workers = _check.integer(workers, "--workers", optional=True)
+    max_tasks = _check.integer(max_tasks, "--max-tasks", optional=True)
+    if max_tasks is not None and max_tasks < 1:
+        raise InputError(f"expected an integer >= 1, got {max_tasks}", field="--max-tasks")
     _check.text(scheduler, "--scheduler", optional=True)
     _check.text(results, "--results", optional=True)
     for value, option in ((threads, "--threads"), (resume, "--resume"), (summary, "--summary")):
         _check.flag(value, option)
     seed = _check.integer(seed, "--seed")
     ctx = RunContext.make(seed, state, log, progress)
-    sweep = sweeps.load_spec(spec)
+    sweep = sweeps.load_spec(spec, max_tasks=MAX_TASKS if max_tasks is None else max_tasks)
     executor, n_workers = _choose(executor, workers, scheduler)
     results_file = results or Path(spec).with_suffix(".jsonl").name
     ctx.log(
