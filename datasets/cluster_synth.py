@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.registry import DatasetInfo, register
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import read_text
 
 __all__ = ["ClusterData", "make_blobs", "load_points_csv", "EXAMPLES_DIR"]
 
@@ -97,10 +98,7 @@ def load_points_csv(path: str | os.PathLike[str]) -> NDArray[np.float64]:
     InputError naming the file and line of the first bad row.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read points file: {exc.strerror or exc}", path=p) from None
+    text = read_text(p, what="points file")
     rows: list[list[float]] = []
     width = None
     header_allowed = True

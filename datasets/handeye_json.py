@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import check_keys, write_atomic
+from calgraph.estimation.files import check_keys, load_json, write_atomic
 from calgraph.estimation.geometry import as_transform
 from calgraph.estimation.handeye.data import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
 
@@ -301,20 +301,12 @@ def load_handeye_json(path: str | os.PathLike[str]) -> HandEyeData:
     Raises
     ------
     InputError
-        Missing/unreadable file, malformed JSON (with its line), or any
-        invalid field (named, e.g. ``hand_poses[3]``).
+        Missing/unreadable file (a directory, binary bytes, a name too
+        long), malformed JSON (with its line), or any invalid field (named,
+        e.g. ``hand_poses[3]``).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("file not found", path=p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read file: {exc}", path=p) from None
-    try:
-        obj = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg} (column {exc.colno})", path=p, line=exc.lineno) from None
+    obj = load_json(p, what="hand/eye file")
     return handeye_from_dict(obj, path=p)
 
 

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import check_keys, write_atomic
+from calgraph.estimation.files import check_keys, load_json, write_atomic
 from calgraph.estimation.geometry import StereoParams, as_transform
 from calgraph.estimation.mapmerge.localmap import FloatArray, LocalMap, MapPair, is_planar
 
@@ -151,15 +151,13 @@ def parse_map(obj: Any, *, path: str = "<input>", where: str = "maps[0]", name: 
 
 
 def read_mapmerge_json(path: str | os.PathLike[str]) -> MapPair:
-    """Read ``{"maps": [A, B], "prior_T_a_b"?: 4x4}``; :class:`InputError` naming file and field on bad input."""
+    """Read ``{"maps": [A, B], "prior_T_a_b"?: 4x4}``; :class:`InputError` naming file and field on bad input.
+
+    The file is read by :func:`calgraph.estimation.files.load_json`: a missing file, a directory,
+    binary bytes or invalid JSON (with its line) are input errors too.
+    """
     p = str(path)
-    try:
-        with open(p, encoding="utf-8") as f:
-            doc = json.load(f)
-    except FileNotFoundError:
-        raise InputError("file not found", path=p) from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON: {exc.msg}", path=p, line=exc.lineno) from None
+    doc = load_json(p, what="map file")
     if not isinstance(doc, dict):
         raise InputError(f"expected a JSON object at the top level, got {type(doc).__name__}", path=p)
     check_keys(

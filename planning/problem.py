@@ -18,7 +18,6 @@ as ``"velocity"`` at the top level) is an error naming its path; errors are
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import check_keys
+from calgraph.estimation.files import check_keys, load_json
 from calgraph.planning.geometry import ObstacleMap, as_polygon, as_polygons, inflate
 
 __all__ = [
@@ -283,16 +282,13 @@ def problem_from_dict(d: Any, *, path: str | None = None, source: str = "") -> S
 
 
 def load_problem(path: str | Path) -> StaticProblem | MovingProblem:
-    """Read a problem from a JSON file (see the module docstring for the schema)."""
+    """Read a problem from a JSON file (see the module docstring for the schema).
+
+    Unreadable files (missing, a directory, binary bytes, a name too long) and invalid JSON are
+    :class:`InputError` naming the file (and the line).
+    """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", path=str(p)) from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg}", path=str(p), line=exc.lineno) from None
+    d = load_json(p, what="planning problem")
     return problem_from_dict(d, path=str(p))
 
 

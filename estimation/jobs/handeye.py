@@ -27,7 +27,7 @@ __all__ = ["handeye"]
 
 def _load(input: str | None, dataset: str | None, stations: int | None, seed: int) -> HandEyeData:
     if input is not None:
-        if not os.path.isfile(input):
+        if not os.path.exists(input):
             raise InputError("no such file", path=input, field="--input")
         from calgraph.datasets.handeye_json import load_handeye_json
 

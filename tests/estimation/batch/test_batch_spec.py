@@ -223,3 +223,12 @@ def test_spec_file_size_and_numbers_are_limited(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="invalid JSON") as e:
         batch.load_spec(p)
     assert e.value.path == str(p)
+
+
+def test_unreadable_spec_files_name_the_file(tmp_path: Path) -> None:
+    (tmp_path / "d.yaml").mkdir()
+    (tmp_path / "b.json").write_bytes(b"\xff\xfe{}")
+    for name, words in (("d.yaml", "is a directory; expected a sweep spec"), ("b.json", "not UTF-8 text")):
+        with pytest.raises(InputError, match=words) as e:
+            batch.load_spec(tmp_path / name)
+        assert e.value.path == str(tmp_path / name)
