@@ -1,8 +1,8 @@
 """Reading input files with named errors, writing files so that an interrupted run never leaves a
 half-written one, and checking the keys of what was read.
 
-Every text input (JSON, YAML, CSV) is read through :func:`read_text` (and JSON through
-:func:`load_json`): a missing file, a directory, a name too long, unreadable bytes, binary
+Every input file is read through :func:`read_bytes` (text through :func:`read_text`, JSON
+through :func:`load_json`): a missing file, a directory, a name too long, unreadable bytes, binary
 content, a file over the size limit or JSON nested too deeply is an :class:`InputError` naming the
 file, never a traceback.
 
@@ -37,8 +37,10 @@ __all__ = [
     "MAX_JSON_DEPTH",
     "check_keys",
     "check_nesting",
+    "decode_text",
     "key_path",
     "load_json",
+    "read_bytes",
     "read_text",
     "to_jsonable",
     "write_atomic",
@@ -50,14 +52,14 @@ MAX_INPUT_BYTES = 1 << 30
 MAX_JSON_DEPTH = 64
 
 
-def read_text(
+def read_bytes(
     path: str | os.PathLike[str],
     *,
-    max_bytes: int = MAX_INPUT_BYTES,
+    max_bytes: int | None = MAX_INPUT_BYTES,
     what: str = "file",
     field: str | None = None,
-) -> str:
-    """The text of ``path`` (UTF-8), or an :class:`InputError` naming the file for any reason it cannot be.
+) -> bytes:
+    """The bytes of ``path``, or an :class:`InputError` naming the file for any reason it cannot be read.
 
     Parameters
     ----------
@@ -65,7 +67,7 @@ def read_text(
         The file to read.
     max_bytes
         Refuse files larger than this (read at most ``max_bytes + 1`` bytes, so a device or a
-        growing file cannot exhaust memory).
+        growing file cannot exhaust memory); None: no limit.
     what
         What the file is, for the messages (``"sweep spec"``).
     field
@@ -74,7 +76,7 @@ def read_text(
     p = Path(path)
     try:
         with open(p, "rb") as f:
-            raw = f.read(max_bytes + 1)
+            raw = f.read() if max_bytes is None else f.read(max_bytes + 1)
     except FileNotFoundError:
         raise InputError(f"{what} not found", path=p, field=field) from None
     except IsADirectoryError:
@@ -84,18 +86,40 @@ def read_text(
     except OSError as exc:
         reason = "file name too long" if exc.errno == errno.ENAMETOOLONG else (exc.strerror or str(exc))
         raise InputError(f"cannot read the {what}: {reason}", path=_short(p), field=field) from None
-    if len(raw) > max_bytes:
+    if max_bytes is not None and len(raw) > max_bytes:
         raise InputError(f"the {what} is larger than the limit of {max_bytes} bytes", path=p, field=field)
+    return raw
+
+
+def decode_text(
+    raw: bytes, *, path: str | os.PathLike[str] | None = None, line: int | None = None, field: str | None = None
+) -> str:
+    """``raw`` as UTF-8, or an :class:`InputError` naming the file and the line of the first bad byte.
+
+    ``line`` is the line ``raw`` starts on, if it is one line of a larger file.
+    """
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        line = raw.count(b"\n", 0, exc.start) + 1
+        at = line if line is not None else raw.count(b"\n", 0, exc.start) + 1
         raise InputError(
             f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); is it a binary file?",
-            path=_short(p),
-            line=line,
+            path=None if path is None else _short(Path(path)),
+            line=at,
             field=field,
         ) from None
+
+
+def read_text(
+    path: str | os.PathLike[str],
+    *,
+    max_bytes: int | None = MAX_INPUT_BYTES,
+    what: str = "file",
+    field: str | None = None,
+) -> str:
+    """The UTF-8 text of ``path`` (:func:`read_bytes`, then :func:`decode_text`): every failure an
+    :class:`InputError` naming the file."""
+    return decode_text(read_bytes(path, max_bytes=max_bytes, what=what, field=field), path=path, field=field)
 
 
 def _short(p: Path) -> str:

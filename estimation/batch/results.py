@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import decode_text, read_bytes
 
 __all__ = ["read_results"]
 
@@ -20,19 +21,29 @@ def _scan(path: Path) -> tuple[list[dict[str, Any]], int, bool]:
     """
     if not path.exists():
         return [], 0, False
-    lines = path.read_bytes().split(b"\n")
+    lines = read_bytes(path, max_bytes=None, what="results file").split(b"\n")
     records: list[dict[str, Any]] = []
     good_end = 0
     for i, line in enumerate(lines[:-1]):
         good_end += len(line) + 1
         if not line.strip():
             continue
+        text = decode_text(line, path=path, line=i + 1)
         try:
-            rec = json.loads(line)
+            rec = json.loads(text)
         except json.JSONDecodeError as exc:
             raise InputError(f"corrupt record: {exc.msg}", path=path, line=i + 1) from exc
+        except (RecursionError, ValueError) as exc:  # nested too deeply; an integer of > 4300 digits
+            raise InputError(f"corrupt record: {type(exc).__name__}", path=path, line=i + 1) from None
         if not isinstance(rec, dict) or "task_id" not in rec:
             raise InputError("not a batch record (no task_id)", path=path, line=i + 1)
+        if not isinstance(rec["task_id"], str):
+            raise InputError(
+                f"not a batch record (task_id is a {type(rec['task_id']).__name__}, not a string)",
+                path=path,
+                line=i + 1,
+                field="task_id",
+            )
         records.append(rec)
     return records, good_end, bool(lines[-1])
 

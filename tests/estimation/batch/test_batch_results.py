@@ -41,3 +41,24 @@ def test_a_results_file_has_one_writer(tmp_path: Path) -> None:
 
     batch.run_sweep(spec, results=out, on_record=start_another)
     assert second and len(batch.read_results(out)) == 4
+
+
+def test_unreadable_results_files_are_named_errors(tmp_path: Path) -> None:
+    (tmp_path / "d.jsonl").mkdir()
+    with pytest.raises(InputError, match="is a directory; expected a results file") as e:
+        batch.read_results(tmp_path / "d.jsonl")
+    assert e.value.path == str(tmp_path / "d.jsonl")
+    out = tmp_path / "r.jsonl"
+    good = b'{"task_id": "a", "status": "ok"}\n'
+    for bad, words in (
+        (b"\x89PNG\xff\n", "not UTF-8 text"),
+        (b"[" * 50_000 + b"\n", "RecursionError"),
+        (b'{"task_id": ' + b"9" * 5000 + b"}\n", "ValueError"),
+        (b'{"task_id": ["a"]}\n', "task_id is a list"),
+    ):
+        out.write_bytes(good + bad)
+        with pytest.raises(InputError, match=words) as e:
+            batch.read_results(out)
+        assert e.value.path == str(out) and e.value.line == 2
+    out.write_bytes(good)
+    assert batch.read_results(out) == [{"task_id": "a", "status": "ok"}]
