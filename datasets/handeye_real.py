@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.registry import DatasetInfo, register, shared_dir
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import read_text
 from calgraph.estimation.geometry import as_transform, invert_transform, matrices_from_quat_xyzw
 from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
 from calgraph.estimation.handeye.time_offset import associate_streams, estimate_time_offset
@@ -103,10 +104,7 @@ def read_camera_info(path: str | Path) -> CameraInfo:
     Raises :class:`InputError` naming the file and field when something is missing or malformed.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("file not found", path=p) from None
+    text = read_text(p)
     size = []
     for key in ("image_width", "image_height"):
         m = re.search(rf"^{key}:\s*(\d+)\s*$", text, flags=re.M)
@@ -128,10 +126,7 @@ def read_camera_info(path: str | Path) -> CameraInfo:
 def read_pose_file(path: str | Path) -> FloatArray:
     """Read a 4x4 whitespace-separated transform (one row per line); validated by ``as_transform``."""
     p = Path(path)
-    try:
-        rows = [line.split() for line in p.read_text(encoding="utf-8").splitlines() if line.strip()]
-    except FileNotFoundError:
-        raise InputError("file not found", path=p) from None
+    rows = [line.split() for line in read_text(p).splitlines() if line.strip()]
     if len(rows) != 4 or any(len(r) != 4 for r in rows):
         raise InputError(f"expected 4 rows of 4 numbers, got {[len(r) for r in rows]}", path=p)
     try:

@@ -1,7 +1,7 @@
 """Files that are not what they claim (issue 16): every reader names the file, exit 2, no traceback.
 
 Binary bytes, a directory, a 300-character name, a missing file and JSON nested too deeply, for
-each JSON/CSV reader, through the one helper that opens input files
+each JSON/CSV/text reader, through the one helper that opens input files
 (:func:`calgraph.estimation.files.read_text` / :func:`~calgraph.estimation.files.load_json`).
 """
 
@@ -15,6 +15,7 @@ import pytest
 
 from calgraph.datasets.cluster_synth import load_points_csv
 from calgraph.datasets.handeye_json import load_handeye_json
+from calgraph.datasets.handeye_real import read_camera_info, read_pose_file
 from calgraph.datasets.mapmerge_json import read_mapmerge_json
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import MAX_JSON_DEPTH, load_json, read_text
@@ -25,6 +26,8 @@ READERS: dict[str, Callable[[Path], Any]] = {
     "mapmerge": read_mapmerge_json,
     "plan": load_problem,
     "cluster": load_points_csv,
+    "camera_info": read_camera_info,
+    "pose_file": read_pose_file,
 }
 # 0xff 0xfe: not UTF-8; the NUL and PNG-like bytes of a binary file, after a first line
 BINARY = b'{"a": 1}\n\x89PNG\r\n\x1a\n\xff\xfe\x00\x00'
