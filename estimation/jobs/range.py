@@ -60,6 +60,8 @@ def load_npz(path: str | os.PathLike[str]) -> dict[str, Any]:
     shape, too few frames, or non-finite values.
     """
     p = Path(path)
+    if p.is_dir():
+        raise InputError("is a directory; expected an .npz file", path=p)
     if not p.is_file():
         raise InputError("file not found", path=p)
     try:

@@ -82,8 +82,11 @@ def test_bad_input_exits_with_a_named_error(cli, tmp_path, seq, change, code, wo
     assert words in r.json["error"]
 
 
-def test_missing_file_and_wrong_kind_of_dataset(cli):
+def test_missing_file_and_wrong_kind_of_dataset(cli, tmp_path):
     r = cli("range", "--input", "nope.npz", "--json")
     assert r.code == 2 and "nope.npz" in r.json["error"]
+    (tmp_path / "adir.npz").mkdir()
+    r = cli("range", "--input", "adir.npz", "--json")
+    assert r.code == 2 and "adir.npz: is a directory" in r.json["error"]
     r = cli("range", "--dataset", "w100", "--json")
     assert r.code == 2 and "not a range" in r.json["error"]
