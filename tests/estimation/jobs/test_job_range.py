@@ -65,6 +65,11 @@ def _write(tmp_path, name, **arrays):
         (lambda a: a.update(frames=a["frames"][:1], T_world_cam=a["T_world_cam"][:1]), 2, "at least 2 frames"),
         (lambda a: a["frames"].__setitem__((2, 5, 6), np.inf), 2, "non-finite"),
         (lambda a: a.update(theta=np.zeros((120, 160))), 2, "not both"),
+        (
+            lambda a: a.update(range=a.pop("range_m")),
+            2,
+            "[range]: unknown key 'range' (did you mean 'range_m'?); accepted",
+        ),
         (lambda a: a.update(T_world_cam=np.stack([np.eye(4)] * 5)), 3, "translate"),
     ],
 )
@@ -77,8 +82,11 @@ def test_bad_input_exits_with_a_named_error(cli, tmp_path, seq, change, code, wo
     assert words in r.json["error"]
 
 
-def test_missing_file_and_wrong_kind_of_dataset(cli):
+def test_missing_file_and_wrong_kind_of_dataset(cli, tmp_path):
     r = cli("range", "--input", "nope.npz", "--json")
     assert r.code == 2 and "nope.npz" in r.json["error"]
+    (tmp_path / "adir.npz").mkdir()
+    r = cli("range", "--input", "adir.npz", "--json")
+    assert r.code == 2 and "adir.npz: is a directory" in r.json["error"]
     r = cli("range", "--dataset", "w100", "--json")
     assert r.code == 2 and "not a range" in r.json["error"]
