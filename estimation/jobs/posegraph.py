@@ -29,6 +29,7 @@ from calgraph.estimation.errors import InputError
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
 from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, PoseGraph, solve_posegraph
+from calgraph.estimation.posegraph.init import init_fallback_warning
 from calgraph.estimation.state.layout import log_posegraph
 from calgraph.estimation.state.store import SharedState
 
@@ -143,6 +144,9 @@ def posegraph(
     )
     if on_iteration is not None:
         ctx.log("")  # ends the status line the iteration callback drew
+    fallback = init_fallback_warning(init, sol.init_method)
+    if fallback:
+        ctx.log(fallback)
     result: dict[str, Any] = {
         "source": graph.source,
         "dim": graph.dim,

@@ -1,6 +1,7 @@
 """Initial estimates of a pose graph: the file, odometry (spanning tree), chordal relaxation, Shonan averaging.
 
-:func:`initial_estimate` picks the method and falls back to odometry when gtsam throws;
+:func:`initial_estimate` picks the method and never crashes: when gtsam throws, chordal falls back to
+Shonan, and Shonan to odometry (the method string says which and why);
 :func:`translations_given_rotations` is the linear least-squares translation step (SE-Sync weights).
 """
 
@@ -25,10 +26,18 @@ from calgraph.estimation.posegraph.build import (
 from calgraph.estimation.posegraph.certificate import sesync_weights
 from calgraph.estimation.posegraph.graph import PoseGraph, pose_from_matrix, pose_matrix
 
-__all__ = ["INITIALISATIONS", "initial_estimate", "translations_given_rotations"]
+__all__ = ["INITIALISATIONS", "init_fallback_warning", "initial_estimate", "translations_given_rotations"]
 
 FloatArray = NDArray[np.float64]
 INITIALISATIONS = ("file", "odometry", "chordal", "shonan")
+#: what gtsam's C++ exceptions become in Python (std::out_of_range from ``map::at`` is an IndexError)
+_GTSAM_ERRORS = (RuntimeError, IndexError, ValueError, TypeError, OverflowError)
+
+
+def _gtsam_failure(call: str, exc: BaseException) -> str:
+    """One line naming the gtsam call and its exception, e.g. ``lago.initialize: IndexError: map::at``."""
+    text = " ".join(str(exc).split())[:200]
+    return f"gtsam {call} raised {type(exc).__name__}: {text}"
 
 
 def _odometry_chain(graph: PoseGraph) -> dict[int, FloatArray]:
@@ -81,7 +90,12 @@ def _odometry_chain(graph: PoseGraph) -> dict[int, FloatArray]:
 
 
 def _chordal(graph: PoseGraph) -> dict[int, FloatArray]:
-    """gtsam's chordal relaxation: ``InitializePose3`` (3-D) or LAGO (2-D); raises SolverError if gtsam throws."""
+    """gtsam's chordal relaxation: ``InitializePose3`` (3-D) or LAGO (2-D); raises SolverError if gtsam throws.
+
+    LAGO (``gtsam.lago.initialize`` with its default odometric path) needs an edge between every
+    pair of consecutive ids: on non-contiguous ids or a break in the odometry it throws
+    ``IndexError: map::at``.
+    """
     d = graph.dim
     fg = gtsam.NonlinearFactorGraph()
     for e in graph.edges:
@@ -100,8 +114,8 @@ def _chordal(graph: PoseGraph) -> dict[int, FloatArray]:
     fg.add((gtsam.PriorFactorPose2 if d == 2 else gtsam.PriorFactorPose3)(root, gtsam_pose(d, root_pose), prior))
     try:
         values = gtsam.lago.initialize(fg) if d == 2 else gtsam.InitializePose3.initialize(fg)
-    except RuntimeError as exc:
-        raise SolverError(f"chordal initialisation failed in gtsam: {str(exc).strip()[:200]}") from exc
+    except _GTSAM_ERRORS as exc:
+        raise SolverError(_gtsam_failure("lago.initialize" if d == 2 else "InitializePose3.initialize", exc)) from exc
     return values_to_poses(d, values, graph.vertex_ids())
 
 
@@ -149,14 +163,19 @@ def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArr
 def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
     """Shonan rotation averaging (Dellaert et al., ECCV 2020; certifiable) with SE-Sync rotation weights,
     then the translations by linear least squares. Raises SolverError if gtsam throws.
+
+    gtsam's Shonan needs keys 0..n-1, so the ids are renumbered in sorted order (any ids work).
     """
     d = graph.dim
     _, kappa = sesync_weights(graph)
+    ids = graph.vertex_ids()
+    index = {v: k for k, v in enumerate(ids)}
     facs = []
     for k, e in enumerate(graph.edges):
         model = gtsam.noiseModel.Isotropic.Precision(3 if d == 2 else 6, 2.0 * kappa[k])
         Z = gtsam_pose(d, e.measurement)
-        facs.append((gtsam.BetweenFactorPose2 if d == 2 else gtsam.BetweenFactorPose3)(e.i, e.j, Z, model))
+        Between = gtsam.BetweenFactorPose2 if d == 2 else gtsam.BetweenFactorPose3
+        facs.append(Between(index[e.i], index[e.j], Z, model))
     try:
         if d == 2:
             sh: Any = gtsam.ShonanAveraging2(
@@ -167,15 +186,15 @@ def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
                 facs, gtsam.ShonanAveragingParameters3(gtsam.LevenbergMarquardtParams.CeresDefaults())
             )
         rots, _ = sh.run(sh.initializeRandomly(), d, 10)
-    except (RuntimeError, ValueError) as exc:
-        raise SolverError(f"Shonan averaging failed in gtsam: {str(exc).strip()[:200]}") from exc
+    except _GTSAM_ERRORS as exc:
+        raise SolverError(_gtsam_failure(f"ShonanAveraging{d}", exc)) from exc
     R = {}
-    for v in graph.vertex_ids():
+    for v in ids:
         if d == 2:
-            th = rots.atRot2(v).theta()
+            th = rots.atRot2(index[v]).theta()
             R[v] = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
         else:
-            R[v] = rots.atRot3(v).matrix()
+            R[v] = rots.atRot3(index[v]).matrix()
     # remove the global-rotation gauge: the root keeps its file orientation (or the identity)
     root = min(graph.fixed) if graph.fixed else graph.vertex_ids()[0]
     R_root = pose_matrix(graph.poses[root])[:d, :d] if root in graph.poses else np.eye(d)
@@ -189,10 +208,13 @@ def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, 
     ``"file"``: the file's vertices (falls back to ``"odometry"`` when the
     file has none); ``"odometry"``: composition along a spanning tree that
     prefers odometry edges; ``"chordal"``: gtsam's chordal relaxation
-    (``InitializePose3`` in 3-D, LAGO in 2-D), falling back to odometry when
-    gtsam throws (it does on some real graphs); ``"shonan"``: certifiable
+    (``InitializePose3`` in 3-D, LAGO in 2-D); ``"shonan"``: certifiable
     Shonan rotation averaging (gtsam ``ShonanAveraging2/3``) plus linear
-    least-squares translations (also with the odometry fallback).
+    least-squares translations.
+
+    Never raises for a gtsam failure: chordal falls back to Shonan, Shonan to
+    odometry; the method string then names the method used and why, e.g.
+    ``"shonan (chordal failed: gtsam lago.initialize raised IndexError: map::at)"``.
     """
     if method not in INITIALISATIONS:
         raise InputError(f"unknown initialisation {method!r}; expected one of {INITIALISATIONS}", field="--init")
@@ -200,14 +222,21 @@ def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, 
         if graph.poses and all(v in graph.poses for v in graph.vertex_ids()):
             return {v: graph.poses[v] for v in graph.vertex_ids()}, "file"
         return _odometry_chain(graph), "odometry (file has no vertices)"
-    if method == "chordal":
+    if method == "odometry":
+        return _odometry_chain(graph), "odometry"
+    reasons: list[str] = []
+    for m in ("chordal", "shonan")[("chordal", "shonan").index(method) :]:
         try:
-            return _chordal(graph), "chordal"
+            poses = _chordal(graph) if m == "chordal" else _shonan(graph)
         except SolverError as exc:
-            return _odometry_chain(graph), f"odometry (chordal failed: {exc})"
-    if method == "shonan":
-        try:
-            return _shonan(graph), "shonan"
-        except SolverError as exc:
-            return _odometry_chain(graph), f"odometry (shonan failed: {exc})"
-    return _odometry_chain(graph), "odometry"
+            reasons.append(f"{m} failed: {exc}")
+            continue
+        return poses, f"{m} ({'; '.join(reasons)})" if reasons else m
+    return _odometry_chain(graph), f"odometry ({'; '.join(reasons)})"
+
+
+def init_fallback_warning(requested: str, used: str) -> str | None:
+    """The one-line warning when :func:`initial_estimate` fell back from a failing ``requested`` method, else None."""
+    if "failed:" not in used:
+        return None
+    return f"warning: --init {requested} fell back to {used}"

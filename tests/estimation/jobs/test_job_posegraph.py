@@ -89,3 +89,19 @@ def test_ground_truth_metrics_and_marginals(cli, tmp_path):
     assert min(cov3[k][k] for k in range(3)) > 0
     r3 = cli("posegraph", "--dataset", "pose2example", "--marginals", "99", "--json")
     assert r3.code == 2
+
+
+def test_chordal_failure_is_one_warning_line_not_a_traceback(cli, tmp_path):
+    # a chain with ids 0, 2, 4, ...: LAGO (gtsam.lago.initialize) throws IndexError map::at on it
+    lines = [f"VERTEX_SE2 {2 * v} {v} 0 0" for v in range(6)]
+    lines += [f"EDGE_SE2 {2 * v} {2 * v + 2} 1 0 0 1 0 0 1 0 1" for v in range(5)] + ["EDGE_SE2 0 10 5 0 0 1 0 0 1 0 1"]
+    (tmp_path / "gaps.g2o").write_text("\n".join(lines) + "\n")
+    r = cli("posegraph", "--input", "gaps.g2o", "--init", "chordal", "--json", "--out", "g.rrd")
+    assert r.code == 0, r.stderr
+    warn = [ln for ln in r.stderr.splitlines() if ln.startswith("warning: --init chordal")]
+    assert warn == [
+        "warning: --init chordal fell back to shonan (chordal failed: gtsam lago.initialize raised IndexError: map::at)"
+    ]
+    assert "Traceback" not in r.stderr
+    assert r.json["init"].startswith("shonan (chordal failed")
+    assert r.json["final_cost"] == pytest.approx(0.0, abs=1e-12)  # consistent measurements: zero cost
