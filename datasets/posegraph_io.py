@@ -1,8 +1,9 @@
 """Pose-graph file formats: g2o, TORO and TUM trajectories (reading and writing).
 
 Written here (not gtsam's ``readG2o``/``writeG2o``), because gtsam 4.3 silently
-drops 2-D edges after a ``FIX`` line, ignores robust kernels in 3-D, writes
-6 significant digits and loses key letters.
+drops 2-D edges after a ``FIX`` line (after any line that is not a 2-D edge,
+comments included), ignores robust kernels in 3-D, writes 6 significant digits
+and loses key letters.
 
 The in-memory model (:class:`~calgraph.estimation.posegraph.graph.PoseGraph`,
 :class:`~calgraph.estimation.posegraph.graph.Edge`, poses ``T_world_i``, edges
@@ -16,9 +17,12 @@ g2o: ``VERTEX_SE2 id x y th``, ``EDGE_SE2 i j x y th I11 I12 I13 I22 I23 I33``,
 ``VERTEX_SE3:QUAT id x y z qx qy qz qw``, ``EDGE_SE3:QUAT i j x y z qx qy qz qw``
 followed by the 21 upper-triangular entries of the 6x6 information, row by
 row, translation then rotation; ``FIX id ...``; ``#`` comments. Robust
-kernels have no g2o syntax; they are written as a comment
-``# calgraph:kernel NAME PARAM`` on the line before the edge, so other
-readers still read the file.
+kernels have no g2o syntax; they are written as comments
+``# calgraph:kernel edge=K NAME PARAM`` after the edges (``K``: 0-based index
+of the edge among the file's edge lines), so other readers still read the file
+(and gtsam's 2-D reader, which stops at the first line that is not an edge,
+still reads every edge). The older form ``# calgraph:kernel NAME PARAM`` on the
+line before its edge is still read.
 
 TORO (Grisetti et al., "A tree parameterization for efficiently computing
 maximum likelihood maps", RSS 2007): ``VERTEX2 id x y th``,
@@ -27,8 +31,14 @@ information entries, unlike g2o's), ``VERTEX3 id x y z roll pitch yaw``
 (``R = Rz(yaw) Ry(pitch) Rx(roll)``), ``EDGE3 i j x y z roll pitch yaw``
 followed by 21 upper-triangular information entries row by row in the order
 ``(x, y, z, roll, pitch, yaw)``, read as translation then rotation tangent
-(the interpretation gtsam's reader uses; exact for diagonal information near
-identity, which is what TORO files contain).
+(the roll/pitch/yaw entries taken as the rotation tangent's: exact for
+diagonal information near identity, which is what TORO files contain). The
+SE-Sync benchmark's g2o copies of these files agree (``sphere2500.g2o``'s
+translation information is ``sphere2500.txt``'s first three entries), and so
+does the measurement noise of ``sphere2500.txt`` against its ground truth.
+gtsam 4.3's ``readG2o`` reads them differently: it takes the 21 entries in its
+own Pose3 tangent order (rotation first), so the first three go on rotation
+and its costs on ``EDGE3`` files differ from calgraph's (tested).
 
 TUM trajectories: ``timestamp tx ty tz qx qy qz qw`` per line.
 """
@@ -221,6 +231,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     comments: list[str] = []
     fix_lines: list[int] = []
     kernel_at: dict[int, tuple[str, float]] = {}
+    kernel_of_edge: dict[int, tuple[str, float, int]] = {}
     for k, line in enumerate(lines):
         s = line.lstrip()
         if not s:
@@ -228,12 +239,27 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
         if s[0] == "#":
             if s.startswith(_KERNEL_PREFIX):
                 parts = s[len(_KERNEL_PREFIX) :].split()
+                edge_index = None
+                if parts and parts[0].startswith("edge="):
+                    try:
+                        edge_index = int(parts[0][5:])
+                    except ValueError:
+                        edge_index = -1
+                    if edge_index < 0:
+                        raise InputError(f"kernel comment: bad edge index {parts[0]!r}", path=p, line=k + 1)
+                    parts = parts[1:]
                 if len(parts) != 2 or parts[0] not in KERNELS:
-                    raise InputError(f"kernel comment expects 'NAME PARAM' with NAME in {KERNELS}", path=p, line=k + 1)
+                    raise InputError(
+                        f"kernel comment expects '[edge=K] NAME PARAM' with NAME in {KERNELS}", path=p, line=k + 1
+                    )
                 try:
-                    kernel_at[k + 1] = (parts[0], float(parts[1]))
+                    kern = (parts[0], float(parts[1]))
                 except ValueError:
                     raise InputError(f"kernel parameter is not a number: {parts[1]!r}", path=p, line=k + 1) from None
+                if edge_index is None:
+                    kernel_at[k + 1] = kern
+                else:
+                    kernel_of_edge[edge_index] = (*kern, k + 1)
             else:
                 comments.append(line)
             continue
@@ -293,6 +319,11 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
                 for r, ((a, b), k) in enumerate(zip(ijl, idx, strict=True))
             )
     g.edges.sort(key=lambda e: e.line)
+    for r, (name, param, ln) in kernel_of_edge.items():
+        if r >= len(g.edges):
+            raise InputError(f"kernel comment names edge {r}, but the file has {len(g.edges)} edges", path=p, line=ln)
+        e = g.edges[r]
+        g.edges[r] = Edge(e.i, e.j, e.measurement, e.information, (name, param), e.line)
     for k in fix_lines:
         toks = lines[k].split()[1:]
         if not toks:
@@ -350,18 +381,26 @@ def _edge_lines(g: PoseGraph, tag: str, info_of) -> list[str]:  # type: ignore[n
     return out
 
 
+def _kernel_trailer(g: PoseGraph) -> list[str]:
+    """``# calgraph:kernel edge=K NAME PARAM`` for every edge with a kernel (written after the edges)."""
+    return [f"{_KERNEL_PREFIX} edge={k} {e.kernel[0]} {e.kernel[1]!r}" for k, e in enumerate(g.edges) if e.kernel]
+
+
 def write_g2o(g: PoseGraph, path: str | os.PathLike[str]) -> None:
     """Write ``g`` as g2o with every float at full precision (``repr``), atomically.
 
-    Comments are written first, then vertices (sorted by id), ``FIX``, and
-    edges in order; robust kernels as ``# calgraph:kernel`` comments.
+    Vertices (sorted by id) first, then the edges in order, then ``FIX``,
+    the comments and the robust kernels (``# calgraph:kernel edge=K ...``):
+    gtsam 4.3's ``readG2o`` stops reading 2-D edges at the first line that
+    is not one (a ``FIX`` or a comment), so a file written here loads in
+    gtsam with every edge.
     """
     vtag, etag, iu = ("VERTEX_SE2", "EDGE_SE2", _IU3) if g.dim == 2 else ("VERTEX_SE3:QUAT", "EDGE_SE3:QUAT", _IU6)
-    lines = list(g.comments)
-    lines += [f"{vtag} {v} {_fmt(g.poses[v].tolist())}" for v in sorted(g.poses)]
+    lines = [f"{vtag} {v} {_fmt(g.poses[v].tolist())}" for v in sorted(g.poses)]
+    lines += [f"{etag} {e.i} {e.j} {_fmt(e.measurement.tolist())} {_fmt(e.information[iu].tolist())}" for e in g.edges]
     if g.fixed:
         lines.append("FIX " + " ".join(map(str, sorted(g.fixed))))
-    lines += _edge_lines(g, etag, lambda e: e.information[iu].tolist())
+    lines += list(g.comments) + _kernel_trailer(g)
     _atomic_write(path, "\n".join(lines) + "\n")
 
 

@@ -122,6 +122,41 @@ def test_edges_after_fix_are_kept_in_2d(tmp_path):
     assert g.fixed == {0}
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_gtsam_reads_every_edge_of_a_written_graph_with_fixed_poses(tmp_path, dim):
+    g = _random_graph(11, dim, 9)
+    g.fixed = {0, 4}
+    g.comments = ["# a comment"]
+    assert any(e.kernel for e in g.edges)  # kernel comments too
+    p = tmp_path / "fixed.g2o"
+    write_g2o(g, p)
+    lines = p.read_text().splitlines()
+    assert lines.index("FIX 0 4") == len(g.poses) + len(g.edges)  # right after the edges
+    gg, vv = gtsam.readG2o(str(p), dim == 3)
+    assert gg.size() == len(g.edges) and vv.size() == len(g.poses)
+    edge_keys = sorted(tuple(sorted((gg.at(k).keys()[0], gg.at(k).keys()[1]))) for k in range(gg.size()))
+    assert edge_keys == sorted(tuple(sorted((e.i, e.j))) for e in g.edges)
+    # and gtsam's cost at perturbed poses equals ours (kernels aside: gtsam ignores them in 3-D)
+    h = read_g2o(p)
+    h.edges[:] = [type(e)(e.i, e.j, e.measurement, e.information) for e in h.edges]
+    rng = np.random.default_rng(0)
+    poses = {v: pose_from_matrix(pose_matrix(q) @ pose_matrix(_small_motion(rng, dim))) for v, q in h.poses.items()}
+    gg_plain = gtsam.NonlinearFactorGraph()
+    for k in range(gg.size()):
+        f = gg.at(k)
+        model = f.noiseModel()
+        gg_plain.add(f if not isinstance(model, gtsam.noiseModel.Robust) else f.cloneWithNewNoiseModel(model.noise()))
+    ours = build_graph(h, poses).edge_graph.error(poses_to_values(dim, poses))
+    assert ours == pytest.approx(gg_plain.error(poses_to_values(dim, poses)), rel=1e-12)
+
+
+def _small_motion(rng: np.random.Generator, dim: int) -> np.ndarray:
+    if dim == 2:
+        return rng.normal(size=3) * 0.05
+    q = np.concatenate([rng.normal(size=3) * 0.02, [1.0]])
+    return np.concatenate([rng.normal(size=3) * 0.05, q / np.linalg.norm(q)])
+
+
 def test_seventeen_significant_digits_are_written(tmp_path):
     g = PoseGraph(dim=3, poses={0: np.array([0.1, 0.2, 0.3, 0, 0, 0, 1.0]), 1: np.array([1 / 3, 0, 0, 0, 0, 0, 1.0])})
     g.add_edge(0, 1, [np.pi, 0, 0, 0, 0, 0, 1.0], np.eye(6))
@@ -142,6 +177,15 @@ def test_robust_kernels_are_written_read_and_used_in_3d(tmp_path):
     prob = build_graph(h, h.poses)
     model = prob.graph.at(1).noiseModel()
     assert isinstance(model, gtsam.noiseModel.Robust)
+
+
+def test_kernel_comments_before_their_edge_are_still_read(tmp_path):
+    p = _write(tmp_path / "old.g2o", GOOD2.replace("EDGE_SE2", "# calgraph:kernel cauchy 0.5\nEDGE_SE2"))
+    assert read_g2o(p).edges[0].kernel == ("cauchy", 0.5)
+    q = _write(tmp_path / "bad.g2o", GOOD2 + "# calgraph:kernel edge=1 huber 1.0\n")
+    with pytest.raises(InputError, match="names edge 1, but the file has 1 edges") as exc:
+        read_g2o(q)
+    assert exc.value.line == 4
 
 
 def test_key_letters_survive_a_round_trip(tmp_path):
@@ -290,3 +334,14 @@ def test_files_are_written_atomically(tmp_path):
 def _write(p: Path, text: str) -> Path:
     p.write_text(text)
     return p
+
+
+def test_sesync_g2o_copy_of_sphere2500_agrees_with_the_translation_first_reading_of_edge3(shared_datasets):
+    toro = datasets.load("sphere2500")
+    g2o = read_g2o(shared_datasets / "posegraph" / "sphere2500.g2o")
+    by_pair = {(f.i, f.j): f for f in g2o.edges}
+    assert len(by_pair) == len(toro.edges) == 4949 and set(by_pair) == {(e.i, e.j) for e in toro.edges}
+    for e in toro.edges:
+        f = by_pair[(e.i, e.j)]
+        np.testing.assert_array_equal(e.information[:3, :3], f.information[:3, :3])  # 10 I on translation
+        np.testing.assert_allclose(e.measurement[:3], f.measurement[:3], atol=1e-6)
