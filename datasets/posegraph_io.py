@@ -27,7 +27,14 @@ line before its edge is still read.
 TORO (Grisetti et al., "A tree parameterization for efficiently computing
 maximum likelihood maps", RSS 2007): ``VERTEX2 id x y th``,
 ``EDGE2 i j x y th Ixx Ixy Iyy Itt Ixt Iyt`` (note TORO's own order of the
-information entries, unlike g2o's), ``VERTEX3 id x y z roll pitch yaw``
+information entries, unlike g2o's ``Ixx Ixy Ixt Iyy Iyt Itt``). Some files
+write ``EDGE2`` lines in g2o's order (gtsam's ``w100_30.g2o`` and
+``w20000.txt``); the order is told apart per line from the information's
+definiteness: TORO's order, unless only g2o's order gives a positive-definite
+matrix (``PoseGraph.edge2_g2o_order`` counts those lines). A diagonal
+information is never ambiguous (read in the wrong order it has a zero on the
+diagonal); when both orders are positive definite TORO's is kept.
+``VERTEX3 id x y z roll pitch yaw``
 (``R = Rz(yaw) Ry(pitch) Rx(roll)``), ``EDGE3 i j x y z roll pitch yaw``
 followed by 21 upper-triangular information entries row by row in the order
 ``(x, y, z, roll, pitch, yaw)``, read as translation then rotation tangent
@@ -39,6 +46,12 @@ does the measurement noise of ``sphere2500.txt`` against its ground truth.
 gtsam 4.3's ``readG2o`` reads them differently: it takes the 21 entries in its
 own Pose3 tangent order (rotation first), so the first three go on rotation
 and its costs on ``EDGE3`` files differ from calgraph's (tested).
+
+Information matrices: the translation and rotation diagonal blocks must be
+positive definite; the whole matrix may be indefinite (some public benchmark
+files are): such a file is read, ``--weights sesync`` (which uses only the
+traces of the blocks' inverses) solves it, and ``--weights file`` stops with an
+:class:`InputError` naming the line and the eigenvalue.
 
 TUM trajectories: ``timestamp tx ty tz qx qy qz qw`` per line.
 """
@@ -55,7 +68,7 @@ from numpy.typing import ArrayLike, NDArray
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import write_atomic
 from calgraph.estimation.geometry import matrices_from_quat_xyzw, quat_xyzw_from_matrices
-from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information, validate
+from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information, smallest_eigenvalues, validate
 from calgraph.estimation.robust import KERNELS
 
 __all__ = [
@@ -300,7 +313,12 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
             if tag == "EDGE_SE2":
                 meas, info = vals[:, :3], _symmetric_from_upper(vals[:, 3:], 3, _IU3)
             elif tag == "EDGE2":
-                meas, info = vals[:, :3], _symmetric_from_upper(vals[:, 3:], 3, _TORO2)
+                # per line: TORO's order, unless only g2o's order makes the information positive definite
+                toro = _symmetric_from_upper(vals[:, 3:], 3, _TORO2)
+                g2o = _symmetric_from_upper(vals[:, 3:], 3, _IU3)
+                use_g2o = ~smallest_eigenvalues(toro)[1] & smallest_eigenvalues(g2o)[1]
+                meas, info = vals[:, :3], np.where(use_g2o[:, None, None], g2o, toro)
+                g.edge2_g2o_order += int(use_g2o.sum())
             elif tag == "EDGE_SE3:QUAT":
                 _check_quaternions(vals[:, 3:7], idx, p, tag)
                 meas, info = vals[:, :7], _symmetric_from_upper(vals[:, 7:], 6, _IU6)
@@ -308,7 +326,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
                 R = _rpy_to_matrix(vals[:, 3:6])
                 meas = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
                 info = _symmetric_from_upper(vals[:, 6:], 6, _IU6)
-            check_information(info, [k + 1 for k in idx], p)
+            check_information(info, [k + 1 for k in idx], p, blocks_only=True)
             self_loop = ij[:, 0] == ij[:, 1]
             if self_loop.any():
                 k = idx[int(np.argmax(self_loop))]
@@ -344,7 +362,8 @@ def read_g2o(path: str | os.PathLike[str], *, check_connected: bool = True) -> P
     ------
     InputError
         Naming the file and line: wrong field count (truncated line), a
-        non-number, NaN/inf, a non-positive-definite information matrix, a
+        non-number, NaN/inf, an information matrix whose translation or
+        rotation block is not positive definite, a
         non-unit quaternion, a duplicate vertex id, an edge or FIX to a
         missing vertex, a disconnected graph (listing its components).
     """

@@ -127,6 +127,8 @@ def posegraph(
         graph.warn_unknown(warnings)
         for line in warnings.getvalue().splitlines():
             ctx.log(line)
+    if graph.edge2_g2o_order:
+        ctx.log(f"note: {graph.edge2_g2o_order} EDGE2 line(s) have their information in g2o order, read as such")
     t_load = time.perf_counter() - t0
     ctx.log(
         f"pose graph: {graph.dim}-D, {len(graph.vertex_ids())} poses, {len(graph.edges)} edges ({t_load:.3f} s to load)"

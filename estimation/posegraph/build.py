@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.posegraph.certificate import sesync_weights
-from calgraph.estimation.posegraph.graph import Edge, PoseGraph
+from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information
 from calgraph.estimation.robust import m_estimator
 
 __all__ = [
@@ -159,6 +159,7 @@ def build_graph(
     Zs = gtsam_poses(d, np.stack([e.measurement for e in graph.edges]))
     if weights == "file":
         infos = np.stack([e.information for e in graph.edges])
+        check_information(infos, [e.line for e in graph.edges], graph.source)
         if d == 3:
             infos = infos[:, _PERM3][:, :, _PERM3]
     Between = gtsam.BetweenFactorPose2 if d == 2 else gtsam.BetweenFactorPose3

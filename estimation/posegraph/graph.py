@@ -21,6 +21,13 @@ Model (:class:`PoseGraph`)
 - ``fixed``: ids held fixed (g2o ``FIX``).
 - ``unknown``: ``(line, tag)`` of every line with a tag the reader does not
   read (reported, never silently dropped), ``comments``: comment lines.
+- ``edge2_g2o_order``: how many TORO ``EDGE2`` lines had their information in
+  g2o's order instead of TORO's (the reader tells them apart per line).
+
+An edge's information read from a file may be indefinite as a whole if its
+translation and rotation diagonal blocks are positive definite: the SE-Sync
+weights use only those blocks, and ``weights="file"`` rejects such an edge
+(:func:`check_information`, naming the line).
 """
 
 from __future__ import annotations
@@ -41,6 +48,8 @@ __all__ = [
     "Edge",
     "PoseGraph",
     "check_information",
+    "information_blocks",
+    "smallest_eigenvalues",
     "connected_components",
     "odometry_edges",
     "pose_from_matrix",
@@ -84,6 +93,8 @@ class PoseGraph:
     unknown: list[tuple[int, str]] = field(default_factory=list)
     comments: list[str] = field(default_factory=list)
     source: str | None = None
+    #: TORO ``EDGE2`` lines whose information was written in g2o order (told apart per line; see posegraph_io)
+    edge2_g2o_order: int = 0
 
     @property
     def has_vertices(self) -> bool:
@@ -199,24 +210,60 @@ def pose_from_matrix(T: ArrayLike) -> FloatArray:
 # --------------------------------------------------------------------------- checks and graph properties
 
 
-def check_information(info: FloatArray, line_numbers: Sequence[int], path: Path | None) -> None:
+def smallest_eigenvalues(info: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """``(eig_min (k,), positive_definite (k,))`` of (k, n, n) symmetric matrices.
+
+    Positive definite: the smallest eigenvalue exceeds ``1e-12`` times the largest entry.
+    """
+    if len(info) == 0:
+        return np.zeros(0), np.zeros(0, dtype=bool)
+    eig_min: FloatArray = np.linalg.eigvalsh(info)[:, 0].astype(np.float64)
+    scale = np.abs(info).max(axis=(1, 2))
+    pd: NDArray[np.bool_] = eig_min > 1e-12 * np.maximum(scale, 1e-300)
+    return eig_min, pd
+
+
+def information_blocks(dim: int) -> tuple[tuple[str, slice], tuple[str, slice]]:
+    """The translation and rotation diagonal blocks of a g2o-order information matrix."""
+    return ("translation", slice(0, dim)), ("rotation", slice(dim, 3 if dim == 2 else 6))
+
+
+def check_information(
+    info: FloatArray, line_numbers: Sequence[int], path: Path | str | None, *, blocks_only: bool = False
+) -> None:
     """Every (k, n, n) information matrix must be symmetric positive definite.
 
     ``line_numbers`` (k,) are the 1-based source lines named in the :class:`InputError`
-    (0: built in memory), ``path`` the file (or None).
+    (0: built in memory), ``path`` the file (or None). ``blocks_only``: only the
+    translation and rotation diagonal blocks must be positive definite (all that the
+    SE-Sync weights use: the traces of the blocks' inverses); an indefinite whole
+    matrix is then accepted (the reader's rule, so that ``--weights sesync`` reads it).
     """
     if len(info) == 0:
         return
     if not np.all(np.isfinite(info)):
         k = int(np.argwhere(~np.isfinite(info).all(axis=(1, 2)))[0, 0])
         raise InputError("information matrix has non-finite entries", path=path, line=line_numbers[k] or None)
-    eig_min = np.linalg.eigvalsh(info)[:, 0]
-    scale = np.abs(info).max(axis=(1, 2))
-    bad = eig_min <= 1e-12 * np.maximum(scale, 1e-300)
-    if bad.any():
-        k = int(np.argmax(bad))
+    eig_min, pd = smallest_eigenvalues(info)
+    if pd.all():
+        return
+    dim = 2 if info.shape[1] == 3 else 3
+    for name, b in information_blocks(dim):
+        eb, pdb = smallest_eigenvalues(info[:, b, b])
+        if not pdb.all():
+            k = int(np.argmin(pdb))
+            raise InputError(
+                f"information matrix is not positive definite (smallest eigenvalue {eig_min[k]:.3g}), "
+                f"nor is its {name} block (smallest eigenvalue {eb[k]:.3g})",
+                path=path,
+                line=line_numbers[k] or None,
+            )
+    if not blocks_only:
+        k = int(np.argmin(pd))
         raise InputError(
-            f"information matrix is not positive definite (smallest eigenvalue {eig_min[k]:.3g})",
+            f"information matrix is not positive definite (smallest eigenvalue {eig_min[k]:.3g}), as "
+            "--weights file needs; --weights sesync reads it (it uses only the traces of the inverses of the "
+            "translation and rotation blocks, which are positive definite)",
             path=path,
             line=line_numbers[k] or None,
         )

@@ -24,7 +24,7 @@ from calgraph.estimation.posegraph.build import (
     values_to_poses,
 )
 from calgraph.estimation.posegraph.certificate import sesync_weights
-from calgraph.estimation.posegraph.graph import PoseGraph, pose_from_matrix, pose_matrix
+from calgraph.estimation.posegraph.graph import PoseGraph, pose_from_matrix, pose_matrix, smallest_eigenvalues
 
 __all__ = ["INITIALISATIONS", "init_fallback_warning", "initial_estimate", "translations_given_rotations"]
 
@@ -98,8 +98,11 @@ def _chordal(graph: PoseGraph) -> dict[int, FloatArray]:
     """
     d = graph.dim
     fg = gtsam.NonlinearFactorGraph()
-    for e in graph.edges:
+    pd = smallest_eigenvalues(np.stack([e.information for e in graph.edges]))[1]
+    for k, e in enumerate(graph.edges):
         info = between_information_gtsam(graph, e)
+        if d == 3 and not pd[k]:  # an indefinite file block (read for --weights sesync): its diagonal blocks
+            info = info * np.kron(np.eye(2), np.ones((3, 3)))
         # LAGO accepts only diagonal noise models: keep the diagonal there
         model = (
             gtsam.noiseModel.Diagonal.Precisions(np.diag(info).copy())

@@ -345,3 +345,89 @@ def test_sesync_g2o_copy_of_sphere2500_agrees_with_the_translation_first_reading
         f = by_pair[(e.i, e.j)]
         np.testing.assert_array_equal(e.information[:3, :3], f.information[:3, :3])  # 10 I on translation
         np.testing.assert_allclose(e.measurement[:3], f.measurement[:3], atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- EDGE2 order, indefinite blocks
+
+
+@pytest.mark.parametrize(
+    "name, edges, diag", [("w100_30.g2o", 59, [1.0, 1.0, 1.0]), ("w20000.txt", 26831, [3.16228, 3.16228, 5.0])]
+)
+def test_toro_edge2_lines_in_g2o_order_are_told_apart_and_cost_what_gtsam_says(name, edges, diag):
+    from calgraph.estimation.posegraph import initial_estimate
+
+    f = gtsam_data_dir() / name
+    g = read_toro(f)
+    assert len(g.edges) == edges and g.edge2_g2o_order == edges  # every line is in g2o order
+    np.testing.assert_array_equal(g.edges[0].information, np.diag(diag))
+    gg, _ = gtsam.readG2o(str(f), False)  # gtsam detects the order too
+    poses = g.poses if g.poses else initial_estimate(g, "odometry")[0]
+    ours = build_graph(g, poses).edge_graph.error(poses_to_values(2, poses))
+    assert gg.size() == edges
+    assert ours == pytest.approx(gg.error(poses_to_values(2, poses)), rel=1e-12)
+
+
+def test_toro_edge2_order_is_decided_per_line(tmp_path):
+    p = _write(
+        tmp_path / "mixed.graph",
+        "EDGE2 0 1 1 0 0 4 0 9 16 0 0\n"  # TORO order: xx=4 xy=0 yy=9 tt=16 xt=0 yt=0
+        "EDGE2 1 2 1 0 0 4 0 0 9 0 16\n"  # g2o order: xx=4 xy=0 xt=0 yy=9 yt=0 tt=16
+        "EDGE2 2 3 1 0 0 4 1 9 16 0.5 0.25\n",  # full, positive definite in TORO's order: TORO's order kept
+    )
+    g = read_toro(p)
+    np.testing.assert_array_equal(g.edges[0].information, np.diag([4.0, 9, 16]))
+    np.testing.assert_array_equal(g.edges[1].information, np.diag([4.0, 9, 16]))
+    np.testing.assert_array_equal(g.edges[2].information, [[4, 1, 0.5], [1, 9, 0.25], [0.5, 0.25, 16]])
+    assert g.edge2_g2o_order == 1
+
+
+# 3-D edge whose whole information is indefinite (eigenvalue 1 - 2 = -1) but whose blocks are 1 and 2 I
+_INDEFINITE = np.block([[np.eye(3), 2 * np.eye(3)], [2 * np.eye(3), 2 * np.eye(3)]])
+
+
+def indefinite_file(tmp_path: Path) -> tuple[Path, PoseGraph]:
+    """A 3-D graph (seeded, noisy) whose edge 2 (line 9 of the file) has the indefinite information ``_INDEFINITE``."""
+    g = _random_graph(5, 3, 6)
+    g.fixed = set()
+    rng = np.random.default_rng(5)
+    g.edges[:] = [
+        type(e)(
+            e.i, e.j, pose_from_matrix(pose_matrix(e.measurement) @ pose_matrix(_small_motion(rng, 3))), e.information
+        )
+        for e in g.edges
+    ]
+    p = tmp_path / "indefinite.g2o"
+    write_g2o(g, p)
+    text = p.read_text().splitlines()
+    row = text[len(g.poses) + 2].split()
+    text[len(g.poses) + 2] = " ".join(row[:10] + [repr(x) for x in _INDEFINITE[np.triu_indices(6)].tolist()])
+    p.write_text("\n".join(text) + "\n")
+    return p, g
+
+
+def test_indefinite_information_is_read_rejected_for_file_weights_and_solved_with_sesync(tmp_path):
+    from calgraph.estimation.posegraph import solve_posegraph
+
+    p, _ = indefinite_file(tmp_path)
+    assert np.linalg.eigvalsh(_INDEFINITE)[0] == pytest.approx(1.5 - np.sqrt(4.25))
+    g = read_g2o(p)
+    np.testing.assert_array_equal(g.edges[2].information, _INDEFINITE)
+    with pytest.raises(InputError) as exc:
+        solve_posegraph(g, weights="file", init="odometry")
+    assert exc.value.path == str(p) and exc.value.line == 9
+    assert f"smallest eigenvalue {1.5 - np.sqrt(4.25):.3g}" in str(exc.value) and "--weights sesync" in str(exc.value)
+    sol = solve_posegraph(g, weights="sesync", init="odometry")
+    # SE-Sync uses only the blocks: the same graph with the off-diagonal blocks removed has the same optimum
+    h = read_g2o(p)
+    e = h.edges[2]
+    h.edges[2] = type(e)(e.i, e.j, e.measurement, np.diag([1.0, 1, 1, 2, 2, 2]), None, e.line)
+    ref = solve_posegraph(h, weights="sesync", init="odometry")
+    assert sol.final_cost == pytest.approx(ref.final_cost, rel=1e-12)
+    assert sol.final_cost < sol.initial_cost
+
+
+def test_information_with_an_indefinite_block_is_an_error_when_read(tmp_path):
+    p = _write(tmp_path / "bad.graph", "EDGE2 0 1 1 0 0 1 2 1 1 0 0\n")  # translation block [[1, 2], [2, 1]]
+    with pytest.raises(InputError, match="nor is its translation block") as exc:
+        read_toro(p)
+    assert exc.value.line == 1

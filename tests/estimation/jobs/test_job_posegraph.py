@@ -105,3 +105,39 @@ def test_chordal_failure_is_one_warning_line_not_a_traceback(cli, tmp_path):
     assert "Traceback" not in r.stderr
     assert r.json["init"].startswith("shonan (chordal failed")
     assert r.json["final_cost"] == pytest.approx(0.0, abs=1e-12)  # consistent measurements: zero cost
+
+
+def _indefinite_3d(tmp_path) -> str:
+    """A 3-D triangle whose third edge (line 6) has an indefinite information: blocks I and 2 I, coupling 2 I."""
+    import numpy as np
+
+    info = np.block([[np.eye(3), 2 * np.eye(3)], [2 * np.eye(3), 2 * np.eye(3)]])
+    good = " ".join(map(repr, np.eye(6)[np.triu_indices(6)].tolist()))
+    bad = " ".join(map(repr, info[np.triu_indices(6)].tolist()))
+    text = (
+        "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 0 0 0 0 0 1\nVERTEX_SE3:QUAT 2 1 1 0 0 0 0 1\n"
+        f"EDGE_SE3:QUAT 0 1 1.1 0 0 0 0 0 1 {good}\nEDGE_SE3:QUAT 1 2 0 0.9 0.1 0 0 0.05 0.99875 {good}\n"
+        f"EDGE_SE3:QUAT 0 2 1 1 0 0 0 0 1 {bad}\n"
+    )
+    (tmp_path / "indef.g2o").write_text(text)
+    return "indef.g2o"
+
+
+def test_indefinite_information_names_the_line_and_the_way_out(cli, tmp_path):
+    name = _indefinite_3d(tmp_path)
+    r = cli("posegraph", "--input", name, "--weights", "file", "--out", "i.rrd")
+    assert r.code == 2
+    assert "indef.g2o:6:" in r.stderr and "smallest eigenvalue -0.562" in r.stderr
+    assert "--weights sesync" in r.stderr and "Traceback" not in r.stderr
+    r = cli("posegraph", "--input", name, "--weights", "sesync", "--certify", "--json", "--out", "i.rrd")
+    assert r.code == 0, r.stderr
+    assert r.json["certified"] is True and r.json["final_cost"] < r.json["initial_cost"]
+
+
+def test_toro_edge2_in_g2o_order_is_read_and_noted(cli):
+    from calgraph.datasets.gtsam_data import gtsam_data_dir
+
+    r = cli("posegraph", "--input", str(gtsam_data_dir() / "w100_30.g2o"), "--json", "--out", "w.rrd")
+    assert r.code == 0, r.stderr
+    assert "note: 59 EDGE2 line(s) have their information in g2o order, read as such" in r.stderr
+    assert (r.json["poses"], r.json["edges"]) == (30, 59)
