@@ -30,12 +30,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--weights",
         choices=WEIGHTS,
-        default="file",
-        help="file: the files' full information; sesync: SE-Sync's isotropic chordal objective (default file)",
+        help="file: the files' full information; sesync: SE-Sync's isotropic chordal objective "
+        "(default file, or sesync with --certify)",
     )
     p.add_argument("--max-iterations", type=int, default=100)
     p.add_argument("--write", metavar="OUT", help="write the optimised graph (g2o, or TORO if OUT ends in .graph)")
-    p.add_argument("--certify", action="store_true", help="verify global optimality (SE-Sync certificate)")
+    p.add_argument(
+        "--certify",
+        action="store_true",
+        help="verify global optimality (SE-Sync certificate); it is for the SE-Sync objective, so it sets "
+        "--weights sesync (with --weights file it is an error)",
+    )
     p.add_argument("--cross-check", action="store_true", help="re-solve in CasADi/IPOPT (small graphs) and compare")
     p.add_argument("--ground-truth", metavar="FILE", help="ground-truth poses (g2o/TORO vertices or TUM) for ATE/RPE")
     p.add_argument("--marginals", metavar="IDS", help="comma-separated vertex ids whose marginal covariance to report")

@@ -80,7 +80,7 @@ def posegraph(
     init: str = "chordal",
     robust: str | None = None,
     robust_param: float | None = None,
-    weights: str = "file",
+    weights: str | None = None,
     max_iterations: int = 100,
     write: str | None = None,
     certify: bool = False,
@@ -97,11 +97,13 @@ def posegraph(
 
     Parameters are the options of ``calgraph posegraph``: ``input`` (a g2o or TORO file, read as
     ``format``) or ``dataset`` (default pose3example-grid); ``optimizer``, ``init``, ``robust`` (a kernel
-    or gnc) and ``robust_param`` (width in whitened units), ``weights`` (file or sesync),
-    ``max_iterations``; ``write`` (the optimised graph, TORO if it ends in .graph), ``certify``
-    (SE-Sync certificate), ``cross_check`` (CasADi), ``ground_truth`` (a file for ATE/RPE),
-    ``marginals`` (comma-separated vertex ids). ``on_iteration(iteration, cost_before, cost_after)``
-    is called after each solver iteration (the CLI draws a status line with it, which ``log("")`` ends).
+    or gnc) and ``robust_param`` (width in whitened units), ``weights`` (file or sesync; None: file,
+    or sesync with ``certify``, with a notice), ``max_iterations``; ``write`` (the optimised graph,
+    TORO if it ends in .graph), ``certify`` (SE-Sync certificate: needs the SE-Sync objective, so
+    ``weights="file"`` with it is an :class:`InputError` before anything is read), ``cross_check``
+    (CasADi), ``ground_truth`` (a file for ATE/RPE), ``marginals`` (comma-separated vertex ids).
+    ``on_iteration(iteration, cost_before, cost_after)`` is called after each solver iteration (the CLI
+    draws a status line with it, which ``log("")`` ends).
     """
     _check.exclusive("--input", input is not None, "--dataset", dataset is not None)
     _check.text(input, "--input", optional=True)
@@ -111,7 +113,7 @@ def posegraph(
     _check.choice(init, INITIALISATIONS, "--init")
     _check.choice(robust, ROBUST_KERNELS, "--robust", optional=True)
     robust_param = _check.number(robust_param, "--robust-param", optional=True)
-    _check.choice(weights, WEIGHTS, "--weights")
+    _check.choice(weights, WEIGHTS, "--weights", optional=True)
     max_iterations = _check.integer(max_iterations, "--max-iterations")
     _check.text(write, "--write", optional=True)
     _check.flag(certify, "--certify")
@@ -119,7 +121,17 @@ def posegraph(
     _check.text(ground_truth, "--ground-truth", optional=True)
     _check.text(marginals, "--marginals", optional=True)
     seed = _check.integer(seed, "--seed")
+    if certify and weights == "file":
+        raise InputError(
+            "the SE-Sync certificate is for the SE-Sync objective: use --weights sesync (or leave --weights out, "
+            "which --certify sets to sesync), or drop --certify",
+            field="--certify",
+        )
     ctx = RunContext.make(seed, state, log, progress)
+    if weights is None:
+        weights = "sesync" if certify else "file"
+        if certify:
+            ctx.log("note: --certify solves the SE-Sync objective (--weights sesync)")
     t0 = time.perf_counter()
     graph = _load(input, dataset, format)
     if graph.unknown and not ctx.quiet:
@@ -170,10 +182,7 @@ def posegraph(
     if sol.robust == "gnc":
         result["rejected_edges"] = [int(k) for k in np.flatnonzero(~sol.inliers)]
     if certify:
-        if sol.weights != "sesync":
-            result["certificate"] = {"reason": "the certificate is for the SE-Sync objective: use --weights sesync"}
-            ctx.log("certification: not done (the SE-Sync certificate needs --weights sesync)")
-        elif sol.robust is not None:
+        if sol.robust is not None:
             result["certificate"] = {"reason": "no certificate for robust objectives"}
         else:
             from calgraph.estimation.posegraph import certify as certify_solution

@@ -141,3 +141,21 @@ def test_toro_edge2_in_g2o_order_is_read_and_noted(cli):
     assert r.code == 0, r.stderr
     assert "note: 59 EDGE2 line(s) have their information in g2o order, read as such" in r.stderr
     assert (r.json["poses"], r.json["edges"]) == (30, 59)
+
+
+def test_certify_sets_sesync_weights_with_a_notice_and_rejects_file_weights_before_reading(cli, tmp_path):
+    r = cli("posegraph", "--dataset", "pose3example-grid", "--certify", "--json", "--out", "c.rrd")
+    assert r.code == 0, r.stderr
+    assert "note: --certify solves the SE-Sync objective (--weights sesync)" in r.stderr
+    assert r.json["weights"] == "sesync" and r.json["certified"] is True
+    assert r.json["sesync_cost"] == r.json["final_cost"]
+    # explicit --weights file: an error naming the need, before the (missing) input is read
+    r = cli("posegraph", "--input", "missing.g2o", "--weights", "file", "--certify", "--out", "x.rrd")
+    assert r.code == 2
+    assert "--certify" in r.stderr and "use --weights sesync" in r.stderr and "not found" not in r.stderr
+    assert not (tmp_path / "x.rrd").exists()
+    h = cli("posegraph", "--help")
+    assert h.code == 0
+    text = " ".join(h.stdout.split())
+    assert "it is for the SE-Sync objective, so it sets --weights sesync (with --weights file it is an error)" in text
+    assert "(default file, or sesync with --certify)" in text
