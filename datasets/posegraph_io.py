@@ -9,7 +9,12 @@ The in-memory model (:class:`~calgraph.estimation.posegraph.graph.PoseGraph`,
 :class:`~calgraph.estimation.posegraph.graph.Edge`, poses ``T_world_i``, edges
 ``T_i_j`` with g2o-order information) lives in :mod:`calgraph.estimation.posegraph.graph`;
 this module only reads and writes it. Lines with a tag the reader does not read are
-kept in ``PoseGraph.unknown`` (reported, never silently dropped).
+kept in ``PoseGraph.unknown`` (reported with counts, never silently dropped).
+Landmark lines (:data:`LANDMARK_TAGS`: ``VERTEX_XY``, ``EDGE_SE2_XY``,
+``LANDMARK2``, ``LANDMARK``, ``BR``, ``VERTEX_TRACKXYZ``, ``EDGE_SE3_TRACKXYZ``)
+are recognised and kept in ``PoseGraph.landmark_lines``; landmarks are not
+modelled yet, so the solver refuses such a graph (naming the first line)
+instead of returning a solution that ignores them.
 
 Formats
 -------
@@ -53,6 +58,9 @@ files are): such a file is read, ``--weights sesync`` (which uses only the
 traces of the blocks' inverses) solves it, and ``--weights file`` stops with an
 :class:`InputError` naming the line and the eigenvalue.
 
+``ODOMETRY i j x y th C11 C12 C13 C22 C23 C33`` (gtsam's ``victoria_park.txt``):
+a 2-D edge with its covariance (upper triangle, g2o order), as gtsam reads it.
+
 TUM trajectories: ``timestamp tx ty tz qx qy qz qw`` per line.
 """
 
@@ -81,13 +89,18 @@ __all__ = [
     "write_tum",
     "G2O_TAGS",
     "TORO_TAGS",
+    "LANDMARK_TAGS",
 ]
 
 FloatArray = NDArray[np.float64]
 
 # tag -> (dimension, number of fields after the tag)
 G2O_TAGS = {"VERTEX_SE2": (2, 4), "EDGE_SE2": (2, 11), "VERTEX_SE3:QUAT": (3, 8), "EDGE_SE3:QUAT": (3, 30)}
-TORO_TAGS = {"VERTEX2": (2, 4), "EDGE2": (2, 11), "VERTEX3": (3, 7), "EDGE3": (3, 29)}
+TORO_TAGS = {"VERTEX2": (2, 4), "EDGE2": (2, 11), "VERTEX3": (3, 7), "EDGE3": (3, 29), "ODOMETRY": (2, 11)}
+#: landmark lines: recognised (kept in ``PoseGraph.landmark_lines``), not modelled yet; the solver refuses them
+LANDMARK_TAGS = frozenset(
+    {"VERTEX_XY", "EDGE_SE2_XY", "LANDMARK2", "LANDMARK", "BR", "VERTEX_TRACKXYZ", "EDGE_SE3_TRACKXYZ"}
+)
 _KERNEL_PREFIX = "# calgraph:kernel"
 
 _IU3 = np.triu_indices(3)
@@ -241,6 +254,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     lines = _split_lines(p)
     by_tag: dict[str, list[int]] = {}
     unknown: list[tuple[int, str]] = []
+    landmark_lines: list[tuple[int, str]] = []
     comments: list[str] = []
     fix_lines: list[int] = []
     kernel_at: dict[int, tuple[str, float]] = {}
@@ -281,6 +295,8 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
             by_tag.setdefault(tag, []).append(k)
         elif tag == "FIX":
             fix_lines.append(k)
+        elif tag in LANDMARK_TAGS:
+            landmark_lines.append((k + 1, tag))
         else:
             unknown.append((k + 1, tag))
     dims = {tags[t][0] for t in by_tag}
@@ -289,7 +305,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     if len(dims) > 1:
         raise InputError("file mixes 2-D and 3-D tags", path=p)
     dim = dims.pop()
-    g = PoseGraph(dim=dim, unknown=unknown, comments=comments, source=str(p))
+    g = PoseGraph(dim=dim, unknown=unknown, comments=comments, source=str(p), landmark_lines=landmark_lines)
     vertex_line: dict[int, int] = {}
     for tag, idx in by_tag.items():
         nfields = tags[tag][1]
@@ -319,6 +335,12 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
                 use_g2o = ~smallest_eigenvalues(toro)[1] & smallest_eigenvalues(g2o)[1]
                 meas, info = vals[:, :3], np.where(use_g2o[:, None, None], g2o, toro)
                 g.edge2_g2o_order += int(use_g2o.sum())
+            elif tag == "ODOMETRY":  # victoria_park.txt: the covariance, upper triangle in g2o order (as gtsam)
+                cov = _symmetric_from_upper(vals[:, 3:], 3, _IU3)
+                if not smallest_eigenvalues(cov)[1].all():
+                    k = idx[int(np.argmin(smallest_eigenvalues(cov)[1]))]
+                    raise InputError("ODOMETRY covariance is not positive definite", path=p, line=k + 1)
+                meas, info = vals[:, :3], np.linalg.inv(cov).astype(np.float64)
             elif tag == "EDGE_SE3:QUAT":
                 _check_quaternions(vals[:, 3:7], idx, p, tag)
                 meas, info = vals[:, :7], _symmetric_from_upper(vals[:, 7:], 6, _IU6)

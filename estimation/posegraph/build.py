@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.posegraph.certificate import sesync_weights
-from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information
+from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information, check_no_landmarks
 from calgraph.estimation.robust import m_estimator
 
 __all__ = [
@@ -144,6 +144,7 @@ def build_graph(
     """
     if weights not in WEIGHTS:
         raise InputError(f"unknown weights {weights!r}; expected one of {WEIGHTS}", field="--weights")
+    check_no_landmarks(graph)
     d = graph.dim
     fg = gtsam.NonlinearFactorGraph()
     if weights == "sesync":

@@ -21,6 +21,11 @@ Model (:class:`PoseGraph`)
 - ``fixed``: ids held fixed (g2o ``FIX``).
 - ``unknown``: ``(line, tag)`` of every line with a tag the reader does not
   read (reported, never silently dropped), ``comments``: comment lines.
+- ``landmark_lines``: ``(line, tag)`` of every landmark line (``VERTEX_XY``,
+  ``EDGE_SE2_XY``, ``LANDMARK2``, ``LANDMARK``, ``BR``, ``VERTEX_TRACKXYZ``,
+  ``EDGE_SE3_TRACKXYZ``): recognised but not modelled yet, so a graph with any
+  is refused by the solver (:func:`check_no_landmarks`) rather than solved
+  without them (a silently wrong answer).
 - ``edge2_g2o_order``: how many TORO ``EDGE2`` lines had their information in
   g2o's order instead of TORO's (the reader tells them apart per line).
 
@@ -48,6 +53,7 @@ __all__ = [
     "Edge",
     "PoseGraph",
     "check_information",
+    "check_no_landmarks",
     "information_blocks",
     "smallest_eigenvalues",
     "connected_components",
@@ -93,6 +99,8 @@ class PoseGraph:
     unknown: list[tuple[int, str]] = field(default_factory=list)
     comments: list[str] = field(default_factory=list)
     source: str | None = None
+    #: ``(line, tag)`` of landmark lines (recognised, not modelled: the solver refuses the graph)
+    landmark_lines: list[tuple[int, str]] = field(default_factory=list)
     #: TORO ``EDGE2`` lines whose information was written in g2o order (told apart per line; see posegraph_io)
     edge2_g2o_order: int = 0
 
@@ -267,6 +275,22 @@ def check_information(
             path=path,
             line=line_numbers[k] or None,
         )
+
+
+def check_no_landmarks(g: PoseGraph) -> None:
+    """:class:`InputError` if ``g`` has landmark lines: a solution without them would be silently wrong."""
+    if not g.landmark_lines:
+        return
+    counts: dict[str, int] = {}
+    for _, tag in g.landmark_lines:
+        counts[tag] = counts.get(tag, 0) + 1
+    listed = ", ".join(f"{n} {t}" for t, n in counts.items())
+    raise InputError(
+        f"the file has landmark lines ({listed}): calgraph solves pose graphs only (poses and relative-pose "
+        "edges), and a solution that ignored the landmarks would be wrong",
+        path=g.source,
+        line=g.landmark_lines[0][0],
+    )
 
 
 def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = None) -> None:

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError, SolverError
 from calgraph.estimation.posegraph.build import GtsamProblem, build_graph, gtsam_pose, poses_to_values, values_to_poses
-from calgraph.estimation.posegraph.graph import PoseGraph, odometry_edges
+from calgraph.estimation.posegraph.graph import PoseGraph, check_no_landmarks, odometry_edges
 from calgraph.estimation.posegraph.init import initial_estimate
 from calgraph.estimation.solve import OPTIMIZERS, IterationHook, SolveResult, optimize
 
@@ -221,6 +221,7 @@ def solve_posegraph(
         )
     if robust is not None and robust not in ROBUST_KERNELS:
         raise InputError(f"unknown robust kernel {robust!r}; expected one of {ROBUST_KERNELS}", field="--robust")
+    check_no_landmarks(graph)
     if initial is None:
         initial, init_used = initial_estimate(graph, init)
     else:

@@ -308,10 +308,50 @@ def test_disconnected_graph_names_its_components(tmp_path):
 
 def test_unknown_tags_are_reported_not_swallowed(tmp_path):
     p = tmp_path / "u.g2o"
+    p.write_text(GOOD2 + "PARAMS_SE3OFFSET 0 0 0 0 0 0 0 1\n# a comment\nEQUIV 0 1\nEQUIV 1 0\n")
+    g = read_g2o(p)
+    assert g.unknown == [(4, "PARAMS_SE3OFFSET"), (6, "EQUIV"), (7, "EQUIV")]
+    assert g.unknown_tags() == {"PARAMS_SE3OFFSET": 1, "EQUIV": 2}
+    assert g.comments == ["# a comment"]
+
+
+def test_landmark_lines_are_recognised_and_the_solver_refuses_them(tmp_path):
+    from calgraph.estimation.posegraph import solve_posegraph
+
+    p = tmp_path / "l.g2o"
     p.write_text(GOOD2 + "VERTEX_XY 9 1 2\n# a comment\nEDGE_SE2_XY 0 9 1 2 1 0 1\n")
     g = read_g2o(p)
-    assert g.unknown == [(4, "VERTEX_XY"), (6, "EDGE_SE2_XY")]
-    assert g.comments == ["# a comment"]
+    assert g.unknown == [] and g.landmark_lines == [(4, "VERTEX_XY"), (6, "EDGE_SE2_XY")]
+    with pytest.raises(InputError, match=r"landmark lines \(1 VERTEX_XY, 1 EDGE_SE2_XY\)") as exc:
+        solve_posegraph(g)
+    assert exc.value.path == str(p) and exc.value.line == 4
+    city = read_g2o(gtsam_data_dir() / "cityTrees_reduced_1k.g2o")
+    assert (len(city.poses), len(city.edges), len(city.landmark_lines), city.unknown) == (0, 999, 406, [])
+    with pytest.raises(InputError, match="406 LANDMARK2"):
+        build_graph(city, {v: np.zeros(3) for v in city.vertex_ids()})
+
+
+def test_odometry_lines_carry_a_covariance_as_gtsam_load2d_reads_them(tmp_path):
+    p = _write(
+        tmp_path / "odo.txt",
+        "ODOMETRY 0 1 1 0 0.1 0.0001 0 0 4e-06 0 4e-06\nODOMETRY 1 2 1 0.5 0.1 0.01 0 0 0.04 0 0.09\n"
+        "LANDMARK 1 5 11.5 -3.2 0.4 0 0.4\n",
+    )
+    g = read_toro(p)
+    np.testing.assert_allclose(g.edges[0].information, np.diag([1e4, 2.5e5, 2.5e5]), rtol=1e-12)
+    assert g.landmark_lines == [(3, "LANDMARK")]
+    gg, _ = gtsam.load2D(str(p))  # gtsam's reader for victoria_park.txt (noise format detected: covariance)
+    poses = {0: np.zeros(3), 1: np.array([0.9, 0.1, 0.05]), 2: np.array([2.0, 0.3, 0.3])}
+    g.landmark_lines = []  # the pose part alone, to compare the ODOMETRY factors
+    ours = build_graph(g, poses).edge_graph.error(poses_to_values(2, poses))
+    odo = gtsam.NonlinearFactorGraph()
+    for k in range(gg.size()):
+        if isinstance(gg.at(k), gtsam.BetweenFactorPose2):
+            odo.add(gg.at(k))
+    assert odo.size() == 2
+    assert ours == pytest.approx(odo.error(poses_to_values(2, poses)), rel=1e-12)
+    vp = read_toro(gtsam_data_dir() / "victoria_park.txt")
+    assert (len(vp.edges), len(vp.landmark_lines)) == (6968, 3640)
 
 
 def test_missing_file_and_empty_file(tmp_path):

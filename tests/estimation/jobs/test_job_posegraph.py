@@ -159,3 +159,12 @@ def test_certify_sets_sesync_weights_with_a_notice_and_rejects_file_weights_befo
     text = " ".join(h.stdout.split())
     assert "it is for the SE-Sync objective, so it sets --weights sesync (with --weights file it is an error)" in text
     assert "(default file, or sesync with --certify)" in text
+
+
+def test_landmark_graph_is_refused_with_the_line_not_solved_without_its_landmarks(cli):
+    from calgraph.datasets.gtsam_data import gtsam_data_dir
+
+    r = cli("posegraph", "--input", str(gtsam_data_dir() / "victoriaPark_reduced_1k.g2o"), "--out", "v.rrd")
+    assert r.code == 2
+    assert "victoriaPark_reduced_1k.g2o:" in r.stderr and "606 LANDMARK2" in r.stderr
+    assert "unread tag" not in r.stderr and "Traceback" not in r.stderr
