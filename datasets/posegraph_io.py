@@ -41,7 +41,9 @@ information is never ambiguous (read in the wrong order it has a zero on the
 diagonal); when both orders are positive definite TORO's is kept.
 ``VERTEX3 id x y z roll pitch yaw``
 (``R = Rz(yaw) Ry(pitch) Rx(roll)``), ``EDGE3 i j x y z roll pitch yaw``
-followed by 21 upper-triangular information entries row by row in the order
+followed by 21 upper-triangular information entries (none, as in
+``sphere_smallnoise.graph``: the identity; gtsam 4.3 reads one edge of that
+file) row by row in the order
 ``(x, y, z, roll, pitch, yaw)``, read as translation then rotation tangent
 (the roll/pitch/yaw entries taken as the rotation tangent's: exact for
 diagonal information near identity, which is what TORO files contain). The
@@ -307,6 +309,10 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     dim = dims.pop()
     g = PoseGraph(dim=dim, unknown=unknown, comments=comments, source=str(p), landmark_lines=landmark_lines)
     vertex_line: dict[int, int] = {}
+    identity6 = " " + " ".join(map(str, np.eye(6)[_IU6].astype(int).tolist()))
+    for k in by_tag.get("EDGE3", []):  # EDGE3 without information (sphere_smallnoise.graph): the identity
+        if len(lines[k].split()) == 9:
+            lines[k] = lines[k].rstrip() + identity6
     for tag, idx in by_tag.items():
         nfields = tags[tag][1]
         if tag.startswith("VERTEX"):

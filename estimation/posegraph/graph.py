@@ -296,6 +296,7 @@ def check_no_landmarks(g: PoseGraph) -> None:
 def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = None) -> None:
     """Check references and connectivity; :class:`InputError` naming the line or the components."""
     if not g.edges:
+        check_no_landmarks(g)  # a landmark-only file says so
         raise InputError("pose graph has no edges", path=path)
     if g.poses:
         for e in g.edges:

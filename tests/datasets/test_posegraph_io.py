@@ -471,3 +471,19 @@ def test_information_with_an_indefinite_block_is_an_error_when_read(tmp_path):
     with pytest.raises(InputError, match="nor is its translation block") as exc:
         read_toro(p)
     assert exc.value.line == 1
+
+
+def test_edge3_without_information_reads_as_the_identity():
+    f = gtsam_data_dir() / "sphere_smallnoise.graph"
+    g = read_toro(f)
+    assert (len(g.poses), len(g.edges)) == (2200, 8647)
+    assert all(np.array_equal(e.information, np.eye(6)) for e in g.edges)
+    gg, _ = gtsam.readG2o(str(f), True)
+    assert gg.size() == 1  # gtsam 4.3 stops after the first such line
+
+
+def test_a_landmark_only_file_says_so(tmp_path):
+    p = _write(tmp_path / "lm.g2o", "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_TRACKXYZ 1 1 2 3\n")
+    with pytest.raises(InputError, match=r"landmark lines \(1 VERTEX_TRACKXYZ\)") as exc:
+        read_g2o(p)
+    assert exc.value.line == 2
