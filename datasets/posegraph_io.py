@@ -1,14 +1,20 @@
 """Pose-graph file formats: g2o, TORO and TUM trajectories (reading and writing).
 
 Written here (not gtsam's ``readG2o``/``writeG2o``), because gtsam 4.3 silently
-drops 2-D edges after a ``FIX`` line, ignores robust kernels in 3-D, writes
-6 significant digits and loses key letters.
+drops 2-D edges after a ``FIX`` line (after any line that is not a 2-D edge,
+comments included), ignores robust kernels in 3-D, writes 6 significant digits
+and loses key letters.
 
 The in-memory model (:class:`~calgraph.estimation.posegraph.graph.PoseGraph`,
 :class:`~calgraph.estimation.posegraph.graph.Edge`, poses ``T_world_i``, edges
 ``T_i_j`` with g2o-order information) lives in :mod:`calgraph.estimation.posegraph.graph`;
 this module only reads and writes it. Lines with a tag the reader does not read are
-kept in ``PoseGraph.unknown`` (reported, never silently dropped).
+kept in ``PoseGraph.unknown`` (reported with counts, never silently dropped).
+Landmark lines (:data:`LANDMARK_TAGS`: ``VERTEX_XY``, ``EDGE_SE2_XY``,
+``LANDMARK2``, ``LANDMARK``, ``BR``, ``VERTEX_TRACKXYZ``, ``EDGE_SE3_TRACKXYZ``)
+are recognised and kept in ``PoseGraph.landmark_lines``; landmarks are not
+modelled yet, so the solver refuses such a graph (naming the first line)
+instead of returning a solution that ignores them.
 
 Formats
 -------
@@ -16,19 +22,46 @@ g2o: ``VERTEX_SE2 id x y th``, ``EDGE_SE2 i j x y th I11 I12 I13 I22 I23 I33``,
 ``VERTEX_SE3:QUAT id x y z qx qy qz qw``, ``EDGE_SE3:QUAT i j x y z qx qy qz qw``
 followed by the 21 upper-triangular entries of the 6x6 information, row by
 row, translation then rotation; ``FIX id ...``; ``#`` comments. Robust
-kernels have no g2o syntax; they are written as a comment
-``# calgraph:kernel NAME PARAM`` on the line before the edge, so other
-readers still read the file.
+kernels have no g2o syntax; they are written as comments
+``# calgraph:kernel edge=K NAME PARAM`` after the edges (``K``: 0-based index
+of the edge among the file's edge lines), so other readers still read the file
+(and gtsam's 2-D reader, which stops at the first line that is not an edge,
+still reads every edge). The older form ``# calgraph:kernel NAME PARAM`` on the
+line before its edge is still read.
 
 TORO (Grisetti et al., "A tree parameterization for efficiently computing
 maximum likelihood maps", RSS 2007): ``VERTEX2 id x y th``,
 ``EDGE2 i j x y th Ixx Ixy Iyy Itt Ixt Iyt`` (note TORO's own order of the
-information entries, unlike g2o's), ``VERTEX3 id x y z roll pitch yaw``
+information entries, unlike g2o's ``Ixx Ixy Ixt Iyy Iyt Itt``). Some files
+write ``EDGE2`` lines in g2o's order (gtsam's ``w100_30.g2o`` and
+``w20000.txt``); the order is told apart per line from the information's
+definiteness: TORO's order, unless only g2o's order gives a positive-definite
+matrix (``PoseGraph.edge2_g2o_order`` counts those lines). A diagonal
+information is never ambiguous (read in the wrong order it has a zero on the
+diagonal); when both orders are positive definite TORO's is kept.
+``VERTEX3 id x y z roll pitch yaw``
 (``R = Rz(yaw) Ry(pitch) Rx(roll)``), ``EDGE3 i j x y z roll pitch yaw``
-followed by 21 upper-triangular information entries row by row in the order
+followed by 21 upper-triangular information entries (none, as in
+``sphere_smallnoise.graph``: the identity; gtsam 4.3 reads one edge of that
+file) row by row in the order
 ``(x, y, z, roll, pitch, yaw)``, read as translation then rotation tangent
-(the interpretation gtsam's reader uses; exact for diagonal information near
-identity, which is what TORO files contain).
+(the roll/pitch/yaw entries taken as the rotation tangent's: exact for
+diagonal information near identity, which is what TORO files contain). The
+SE-Sync benchmark's g2o copies of these files agree (``sphere2500.g2o``'s
+translation information is ``sphere2500.txt``'s first three entries), and so
+does the measurement noise of ``sphere2500.txt`` against its ground truth.
+gtsam 4.3's ``readG2o`` reads them differently: it takes the 21 entries in its
+own Pose3 tangent order (rotation first), so the first three go on rotation
+and its costs on ``EDGE3`` files differ from calgraph's (tested).
+
+Information matrices: the translation and rotation diagonal blocks must be
+positive definite; the whole matrix may be indefinite (some public benchmark
+files are): such a file is read, ``--weights sesync`` (which uses only the
+traces of the blocks' inverses) solves it, and ``--weights file`` stops with an
+:class:`InputError` naming the line and the eigenvalue.
+
+``ODOMETRY i j x y th C11 C12 C13 C22 C23 C33`` (gtsam's ``victoria_park.txt``):
+a 2-D edge with its covariance (upper triangle, g2o order), as gtsam reads it.
 
 TUM trajectories: ``timestamp tx ty tz qx qy qz qw`` per line.
 """
@@ -45,7 +78,7 @@ from numpy.typing import ArrayLike, NDArray
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import write_atomic
 from calgraph.estimation.geometry import matrices_from_quat_xyzw, quat_xyzw_from_matrices
-from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information, validate
+from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information, smallest_eigenvalues, validate
 from calgraph.estimation.robust import KERNELS
 
 __all__ = [
@@ -58,13 +91,18 @@ __all__ = [
     "write_tum",
     "G2O_TAGS",
     "TORO_TAGS",
+    "LANDMARK_TAGS",
 ]
 
 FloatArray = NDArray[np.float64]
 
 # tag -> (dimension, number of fields after the tag)
 G2O_TAGS = {"VERTEX_SE2": (2, 4), "EDGE_SE2": (2, 11), "VERTEX_SE3:QUAT": (3, 8), "EDGE_SE3:QUAT": (3, 30)}
-TORO_TAGS = {"VERTEX2": (2, 4), "EDGE2": (2, 11), "VERTEX3": (3, 7), "EDGE3": (3, 29)}
+TORO_TAGS = {"VERTEX2": (2, 4), "EDGE2": (2, 11), "VERTEX3": (3, 7), "EDGE3": (3, 29), "ODOMETRY": (2, 11)}
+#: landmark lines: recognised (kept in ``PoseGraph.landmark_lines``), not modelled yet; the solver refuses them
+LANDMARK_TAGS = frozenset(
+    {"VERTEX_XY", "EDGE_SE2_XY", "LANDMARK2", "LANDMARK", "BR", "VERTEX_TRACKXYZ", "EDGE_SE3_TRACKXYZ"}
+)
 _KERNEL_PREFIX = "# calgraph:kernel"
 
 _IU3 = np.triu_indices(3)
@@ -218,9 +256,11 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     lines = _split_lines(p)
     by_tag: dict[str, list[int]] = {}
     unknown: list[tuple[int, str]] = []
+    landmark_lines: list[tuple[int, str]] = []
     comments: list[str] = []
     fix_lines: list[int] = []
     kernel_at: dict[int, tuple[str, float]] = {}
+    kernel_of_edge: dict[int, tuple[str, float, int]] = {}
     for k, line in enumerate(lines):
         s = line.lstrip()
         if not s:
@@ -228,12 +268,27 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
         if s[0] == "#":
             if s.startswith(_KERNEL_PREFIX):
                 parts = s[len(_KERNEL_PREFIX) :].split()
+                edge_index = None
+                if parts and parts[0].startswith("edge="):
+                    try:
+                        edge_index = int(parts[0][5:])
+                    except ValueError:
+                        edge_index = -1
+                    if edge_index < 0:
+                        raise InputError(f"kernel comment: bad edge index {parts[0]!r}", path=p, line=k + 1)
+                    parts = parts[1:]
                 if len(parts) != 2 or parts[0] not in KERNELS:
-                    raise InputError(f"kernel comment expects 'NAME PARAM' with NAME in {KERNELS}", path=p, line=k + 1)
+                    raise InputError(
+                        f"kernel comment expects '[edge=K] NAME PARAM' with NAME in {KERNELS}", path=p, line=k + 1
+                    )
                 try:
-                    kernel_at[k + 1] = (parts[0], float(parts[1]))
+                    kern = (parts[0], float(parts[1]))
                 except ValueError:
                     raise InputError(f"kernel parameter is not a number: {parts[1]!r}", path=p, line=k + 1) from None
+                if edge_index is None:
+                    kernel_at[k + 1] = kern
+                else:
+                    kernel_of_edge[edge_index] = (*kern, k + 1)
             else:
                 comments.append(line)
             continue
@@ -242,6 +297,8 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
             by_tag.setdefault(tag, []).append(k)
         elif tag == "FIX":
             fix_lines.append(k)
+        elif tag in LANDMARK_TAGS:
+            landmark_lines.append((k + 1, tag))
         else:
             unknown.append((k + 1, tag))
     dims = {tags[t][0] for t in by_tag}
@@ -250,8 +307,12 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     if len(dims) > 1:
         raise InputError("file mixes 2-D and 3-D tags", path=p)
     dim = dims.pop()
-    g = PoseGraph(dim=dim, unknown=unknown, comments=comments, source=str(p))
+    g = PoseGraph(dim=dim, unknown=unknown, comments=comments, source=str(p), landmark_lines=landmark_lines)
     vertex_line: dict[int, int] = {}
+    identity6 = " " + " ".join(map(str, np.eye(6)[_IU6].astype(int).tolist()))
+    for k in by_tag.get("EDGE3", []):  # EDGE3 without information (sphere_smallnoise.graph): the identity
+        if len(lines[k].split()) == 9:
+            lines[k] = lines[k].rstrip() + identity6
     for tag, idx in by_tag.items():
         nfields = tags[tag][1]
         if tag.startswith("VERTEX"):
@@ -274,7 +335,18 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
             if tag == "EDGE_SE2":
                 meas, info = vals[:, :3], _symmetric_from_upper(vals[:, 3:], 3, _IU3)
             elif tag == "EDGE2":
-                meas, info = vals[:, :3], _symmetric_from_upper(vals[:, 3:], 3, _TORO2)
+                # per line: TORO's order, unless only g2o's order makes the information positive definite
+                toro = _symmetric_from_upper(vals[:, 3:], 3, _TORO2)
+                g2o = _symmetric_from_upper(vals[:, 3:], 3, _IU3)
+                use_g2o = ~smallest_eigenvalues(toro)[1] & smallest_eigenvalues(g2o)[1]
+                meas, info = vals[:, :3], np.where(use_g2o[:, None, None], g2o, toro)
+                g.edge2_g2o_order += int(use_g2o.sum())
+            elif tag == "ODOMETRY":  # victoria_park.txt: the covariance, upper triangle in g2o order (as gtsam)
+                cov = _symmetric_from_upper(vals[:, 3:], 3, _IU3)
+                if not smallest_eigenvalues(cov)[1].all():
+                    k = idx[int(np.argmin(smallest_eigenvalues(cov)[1]))]
+                    raise InputError("ODOMETRY covariance is not positive definite", path=p, line=k + 1)
+                meas, info = vals[:, :3], np.linalg.inv(cov).astype(np.float64)
             elif tag == "EDGE_SE3:QUAT":
                 _check_quaternions(vals[:, 3:7], idx, p, tag)
                 meas, info = vals[:, :7], _symmetric_from_upper(vals[:, 7:], 6, _IU6)
@@ -282,7 +354,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
                 R = _rpy_to_matrix(vals[:, 3:6])
                 meas = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
                 info = _symmetric_from_upper(vals[:, 6:], 6, _IU6)
-            check_information(info, [k + 1 for k in idx], p)
+            check_information(info, [k + 1 for k in idx], p, blocks_only=True)
             self_loop = ij[:, 0] == ij[:, 1]
             if self_loop.any():
                 k = idx[int(np.argmax(self_loop))]
@@ -293,6 +365,11 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
                 for r, ((a, b), k) in enumerate(zip(ijl, idx, strict=True))
             )
     g.edges.sort(key=lambda e: e.line)
+    for r, (name, param, ln) in kernel_of_edge.items():
+        if r >= len(g.edges):
+            raise InputError(f"kernel comment names edge {r}, but the file has {len(g.edges)} edges", path=p, line=ln)
+        e = g.edges[r]
+        g.edges[r] = Edge(e.i, e.j, e.measurement, e.information, (name, param), e.line)
     for k in fix_lines:
         toks = lines[k].split()[1:]
         if not toks:
@@ -313,7 +390,8 @@ def read_g2o(path: str | os.PathLike[str], *, check_connected: bool = True) -> P
     ------
     InputError
         Naming the file and line: wrong field count (truncated line), a
-        non-number, NaN/inf, a non-positive-definite information matrix, a
+        non-number, NaN/inf, an information matrix whose translation or
+        rotation block is not positive definite, a
         non-unit quaternion, a duplicate vertex id, an edge or FIX to a
         missing vertex, a disconnected graph (listing its components).
     """
@@ -350,18 +428,26 @@ def _edge_lines(g: PoseGraph, tag: str, info_of) -> list[str]:  # type: ignore[n
     return out
 
 
+def _kernel_trailer(g: PoseGraph) -> list[str]:
+    """``# calgraph:kernel edge=K NAME PARAM`` for every edge with a kernel (written after the edges)."""
+    return [f"{_KERNEL_PREFIX} edge={k} {e.kernel[0]} {e.kernel[1]!r}" for k, e in enumerate(g.edges) if e.kernel]
+
+
 def write_g2o(g: PoseGraph, path: str | os.PathLike[str]) -> None:
     """Write ``g`` as g2o with every float at full precision (``repr``), atomically.
 
-    Comments are written first, then vertices (sorted by id), ``FIX``, and
-    edges in order; robust kernels as ``# calgraph:kernel`` comments.
+    Vertices (sorted by id) first, then the edges in order, then ``FIX``,
+    the comments and the robust kernels (``# calgraph:kernel edge=K ...``):
+    gtsam 4.3's ``readG2o`` stops reading 2-D edges at the first line that
+    is not one (a ``FIX`` or a comment), so a file written here loads in
+    gtsam with every edge.
     """
     vtag, etag, iu = ("VERTEX_SE2", "EDGE_SE2", _IU3) if g.dim == 2 else ("VERTEX_SE3:QUAT", "EDGE_SE3:QUAT", _IU6)
-    lines = list(g.comments)
-    lines += [f"{vtag} {v} {_fmt(g.poses[v].tolist())}" for v in sorted(g.poses)]
+    lines = [f"{vtag} {v} {_fmt(g.poses[v].tolist())}" for v in sorted(g.poses)]
+    lines += [f"{etag} {e.i} {e.j} {_fmt(e.measurement.tolist())} {_fmt(e.information[iu].tolist())}" for e in g.edges]
     if g.fixed:
         lines.append("FIX " + " ".join(map(str, sorted(g.fixed))))
-    lines += _edge_lines(g, etag, lambda e: e.information[iu].tolist())
+    lines += list(g.comments) + _kernel_trailer(g)
     _atomic_write(path, "\n".join(lines) + "\n")
 
 

@@ -122,6 +122,41 @@ def test_edges_after_fix_are_kept_in_2d(tmp_path):
     assert g.fixed == {0}
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_gtsam_reads_every_edge_of_a_written_graph_with_fixed_poses(tmp_path, dim):
+    g = _random_graph(11, dim, 9)
+    g.fixed = {0, 4}
+    g.comments = ["# a comment"]
+    assert any(e.kernel for e in g.edges)  # kernel comments too
+    p = tmp_path / "fixed.g2o"
+    write_g2o(g, p)
+    lines = p.read_text().splitlines()
+    assert lines.index("FIX 0 4") == len(g.poses) + len(g.edges)  # right after the edges
+    gg, vv = gtsam.readG2o(str(p), dim == 3)
+    assert gg.size() == len(g.edges) and vv.size() == len(g.poses)
+    edge_keys = sorted(tuple(sorted((gg.at(k).keys()[0], gg.at(k).keys()[1]))) for k in range(gg.size()))
+    assert edge_keys == sorted(tuple(sorted((e.i, e.j))) for e in g.edges)
+    # and gtsam's cost at perturbed poses equals ours (kernels aside: gtsam ignores them in 3-D)
+    h = read_g2o(p)
+    h.edges[:] = [type(e)(e.i, e.j, e.measurement, e.information) for e in h.edges]
+    rng = np.random.default_rng(0)
+    poses = {v: pose_from_matrix(pose_matrix(q) @ pose_matrix(_small_motion(rng, dim))) for v, q in h.poses.items()}
+    gg_plain = gtsam.NonlinearFactorGraph()
+    for k in range(gg.size()):
+        f = gg.at(k)
+        model = f.noiseModel()
+        gg_plain.add(f if not isinstance(model, gtsam.noiseModel.Robust) else f.cloneWithNewNoiseModel(model.noise()))
+    ours = build_graph(h, poses).edge_graph.error(poses_to_values(dim, poses))
+    assert ours == pytest.approx(gg_plain.error(poses_to_values(dim, poses)), rel=1e-12)
+
+
+def _small_motion(rng: np.random.Generator, dim: int) -> np.ndarray:
+    if dim == 2:
+        return rng.normal(size=3) * 0.05
+    q = np.concatenate([rng.normal(size=3) * 0.02, [1.0]])
+    return np.concatenate([rng.normal(size=3) * 0.05, q / np.linalg.norm(q)])
+
+
 def test_seventeen_significant_digits_are_written(tmp_path):
     g = PoseGraph(dim=3, poses={0: np.array([0.1, 0.2, 0.3, 0, 0, 0, 1.0]), 1: np.array([1 / 3, 0, 0, 0, 0, 0, 1.0])})
     g.add_edge(0, 1, [np.pi, 0, 0, 0, 0, 0, 1.0], np.eye(6))
@@ -142,6 +177,15 @@ def test_robust_kernels_are_written_read_and_used_in_3d(tmp_path):
     prob = build_graph(h, h.poses)
     model = prob.graph.at(1).noiseModel()
     assert isinstance(model, gtsam.noiseModel.Robust)
+
+
+def test_kernel_comments_before_their_edge_are_still_read(tmp_path):
+    p = _write(tmp_path / "old.g2o", GOOD2.replace("EDGE_SE2", "# calgraph:kernel cauchy 0.5\nEDGE_SE2"))
+    assert read_g2o(p).edges[0].kernel == ("cauchy", 0.5)
+    q = _write(tmp_path / "bad.g2o", GOOD2 + "# calgraph:kernel edge=1 huber 1.0\n")
+    with pytest.raises(InputError, match="names edge 1, but the file has 1 edges") as exc:
+        read_g2o(q)
+    assert exc.value.line == 4
 
 
 def test_key_letters_survive_a_round_trip(tmp_path):
@@ -264,10 +308,50 @@ def test_disconnected_graph_names_its_components(tmp_path):
 
 def test_unknown_tags_are_reported_not_swallowed(tmp_path):
     p = tmp_path / "u.g2o"
+    p.write_text(GOOD2 + "PARAMS_SE3OFFSET 0 0 0 0 0 0 0 1\n# a comment\nEQUIV 0 1\nEQUIV 1 0\n")
+    g = read_g2o(p)
+    assert g.unknown == [(4, "PARAMS_SE3OFFSET"), (6, "EQUIV"), (7, "EQUIV")]
+    assert g.unknown_tags() == {"PARAMS_SE3OFFSET": 1, "EQUIV": 2}
+    assert g.comments == ["# a comment"]
+
+
+def test_landmark_lines_are_recognised_and_the_solver_refuses_them(tmp_path):
+    from calgraph.estimation.posegraph import solve_posegraph
+
+    p = tmp_path / "l.g2o"
     p.write_text(GOOD2 + "VERTEX_XY 9 1 2\n# a comment\nEDGE_SE2_XY 0 9 1 2 1 0 1\n")
     g = read_g2o(p)
-    assert g.unknown == [(4, "VERTEX_XY"), (6, "EDGE_SE2_XY")]
-    assert g.comments == ["# a comment"]
+    assert g.unknown == [] and g.landmark_lines == [(4, "VERTEX_XY"), (6, "EDGE_SE2_XY")]
+    with pytest.raises(InputError, match=r"landmark lines \(1 VERTEX_XY, 1 EDGE_SE2_XY\)") as exc:
+        solve_posegraph(g)
+    assert exc.value.path == str(p) and exc.value.line == 4
+    city = read_g2o(gtsam_data_dir() / "cityTrees_reduced_1k.g2o")
+    assert (len(city.poses), len(city.edges), len(city.landmark_lines), city.unknown) == (0, 999, 406, [])
+    with pytest.raises(InputError, match="406 LANDMARK2"):
+        build_graph(city, {v: np.zeros(3) for v in city.vertex_ids()})
+
+
+def test_odometry_lines_carry_a_covariance_as_gtsam_load2d_reads_them(tmp_path):
+    p = _write(
+        tmp_path / "odo.txt",
+        "ODOMETRY 0 1 1 0 0.1 0.0001 0 0 4e-06 0 4e-06\nODOMETRY 1 2 1 0.5 0.1 0.01 0 0 0.04 0 0.09\n"
+        "LANDMARK 1 5 11.5 -3.2 0.4 0 0.4\n",
+    )
+    g = read_toro(p)
+    np.testing.assert_allclose(g.edges[0].information, np.diag([1e4, 2.5e5, 2.5e5]), rtol=1e-12)
+    assert g.landmark_lines == [(3, "LANDMARK")]
+    gg, _ = gtsam.load2D(str(p))  # gtsam's reader for victoria_park.txt (noise format detected: covariance)
+    poses = {0: np.zeros(3), 1: np.array([0.9, 0.1, 0.05]), 2: np.array([2.0, 0.3, 0.3])}
+    g.landmark_lines = []  # the pose part alone, to compare the ODOMETRY factors
+    ours = build_graph(g, poses).edge_graph.error(poses_to_values(2, poses))
+    odo = gtsam.NonlinearFactorGraph()
+    for k in range(gg.size()):
+        if isinstance(gg.at(k), gtsam.BetweenFactorPose2):
+            odo.add(gg.at(k))
+    assert odo.size() == 2
+    assert ours == pytest.approx(odo.error(poses_to_values(2, poses)), rel=1e-12)
+    vp = read_toro(gtsam_data_dir() / "victoria_park.txt")
+    assert (len(vp.edges), len(vp.landmark_lines)) == (6968, 3640)
 
 
 def test_missing_file_and_empty_file(tmp_path):
@@ -290,3 +374,116 @@ def test_files_are_written_atomically(tmp_path):
 def _write(p: Path, text: str) -> Path:
     p.write_text(text)
     return p
+
+
+def test_sesync_g2o_copy_of_sphere2500_agrees_with_the_translation_first_reading_of_edge3(shared_datasets):
+    toro = datasets.load("sphere2500")
+    g2o = read_g2o(shared_datasets / "posegraph" / "sphere2500.g2o")
+    by_pair = {(f.i, f.j): f for f in g2o.edges}
+    assert len(by_pair) == len(toro.edges) == 4949 and set(by_pair) == {(e.i, e.j) for e in toro.edges}
+    for e in toro.edges:
+        f = by_pair[(e.i, e.j)]
+        np.testing.assert_array_equal(e.information[:3, :3], f.information[:3, :3])  # 10 I on translation
+        np.testing.assert_allclose(e.measurement[:3], f.measurement[:3], atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- EDGE2 order, indefinite blocks
+
+
+@pytest.mark.parametrize(
+    "name, edges, diag", [("w100_30.g2o", 59, [1.0, 1.0, 1.0]), ("w20000.txt", 26831, [3.16228, 3.16228, 5.0])]
+)
+def test_toro_edge2_lines_in_g2o_order_are_told_apart_and_cost_what_gtsam_says(name, edges, diag):
+    from calgraph.estimation.posegraph import initial_estimate
+
+    f = gtsam_data_dir() / name
+    g = read_toro(f)
+    assert len(g.edges) == edges and g.edge2_g2o_order == edges  # every line is in g2o order
+    np.testing.assert_array_equal(g.edges[0].information, np.diag(diag))
+    gg, _ = gtsam.readG2o(str(f), False)  # gtsam detects the order too
+    poses = g.poses if g.poses else initial_estimate(g, "odometry")[0]
+    ours = build_graph(g, poses).edge_graph.error(poses_to_values(2, poses))
+    assert gg.size() == edges
+    assert ours == pytest.approx(gg.error(poses_to_values(2, poses)), rel=1e-12)
+
+
+def test_toro_edge2_order_is_decided_per_line(tmp_path):
+    p = _write(
+        tmp_path / "mixed.graph",
+        "EDGE2 0 1 1 0 0 4 0 9 16 0 0\n"  # TORO order: xx=4 xy=0 yy=9 tt=16 xt=0 yt=0
+        "EDGE2 1 2 1 0 0 4 0 0 9 0 16\n"  # g2o order: xx=4 xy=0 xt=0 yy=9 yt=0 tt=16
+        "EDGE2 2 3 1 0 0 4 1 9 16 0.5 0.25\n",  # full, positive definite in TORO's order: TORO's order kept
+    )
+    g = read_toro(p)
+    np.testing.assert_array_equal(g.edges[0].information, np.diag([4.0, 9, 16]))
+    np.testing.assert_array_equal(g.edges[1].information, np.diag([4.0, 9, 16]))
+    np.testing.assert_array_equal(g.edges[2].information, [[4, 1, 0.5], [1, 9, 0.25], [0.5, 0.25, 16]])
+    assert g.edge2_g2o_order == 1
+
+
+# 3-D edge whose whole information is indefinite (eigenvalue 1 - 2 = -1) but whose blocks are 1 and 2 I
+_INDEFINITE = np.block([[np.eye(3), 2 * np.eye(3)], [2 * np.eye(3), 2 * np.eye(3)]])
+
+
+def indefinite_file(tmp_path: Path) -> tuple[Path, PoseGraph]:
+    """A 3-D graph (seeded, noisy) whose edge 2 (line 9 of the file) has the indefinite information ``_INDEFINITE``."""
+    g = _random_graph(5, 3, 6)
+    g.fixed = set()
+    rng = np.random.default_rng(5)
+    g.edges[:] = [
+        type(e)(
+            e.i, e.j, pose_from_matrix(pose_matrix(e.measurement) @ pose_matrix(_small_motion(rng, 3))), e.information
+        )
+        for e in g.edges
+    ]
+    p = tmp_path / "indefinite.g2o"
+    write_g2o(g, p)
+    text = p.read_text().splitlines()
+    row = text[len(g.poses) + 2].split()
+    text[len(g.poses) + 2] = " ".join(row[:10] + [repr(x) for x in _INDEFINITE[np.triu_indices(6)].tolist()])
+    p.write_text("\n".join(text) + "\n")
+    return p, g
+
+
+def test_indefinite_information_is_read_rejected_for_file_weights_and_solved_with_sesync(tmp_path):
+    from calgraph.estimation.posegraph import solve_posegraph
+
+    p, _ = indefinite_file(tmp_path)
+    assert np.linalg.eigvalsh(_INDEFINITE)[0] == pytest.approx(1.5 - np.sqrt(4.25))
+    g = read_g2o(p)
+    np.testing.assert_array_equal(g.edges[2].information, _INDEFINITE)
+    with pytest.raises(InputError) as exc:
+        solve_posegraph(g, weights="file", init="odometry")
+    assert exc.value.path == str(p) and exc.value.line == 9
+    assert f"smallest eigenvalue {1.5 - np.sqrt(4.25):.3g}" in str(exc.value) and "--weights sesync" in str(exc.value)
+    sol = solve_posegraph(g, weights="sesync", init="odometry")
+    # SE-Sync uses only the blocks: the same graph with the off-diagonal blocks removed has the same optimum
+    h = read_g2o(p)
+    e = h.edges[2]
+    h.edges[2] = type(e)(e.i, e.j, e.measurement, np.diag([1.0, 1, 1, 2, 2, 2]), None, e.line)
+    ref = solve_posegraph(h, weights="sesync", init="odometry")
+    assert sol.final_cost == pytest.approx(ref.final_cost, rel=1e-12)
+    assert sol.final_cost < sol.initial_cost
+
+
+def test_information_with_an_indefinite_block_is_an_error_when_read(tmp_path):
+    p = _write(tmp_path / "bad.graph", "EDGE2 0 1 1 0 0 1 2 1 1 0 0\n")  # translation block [[1, 2], [2, 1]]
+    with pytest.raises(InputError, match="nor is its translation block") as exc:
+        read_toro(p)
+    assert exc.value.line == 1
+
+
+def test_edge3_without_information_reads_as_the_identity():
+    f = gtsam_data_dir() / "sphere_smallnoise.graph"
+    g = read_toro(f)
+    assert (len(g.poses), len(g.edges)) == (2200, 8647)
+    assert all(np.array_equal(e.information, np.eye(6)) for e in g.edges)
+    gg, _ = gtsam.readG2o(str(f), True)
+    assert gg.size() == 1  # gtsam 4.3 stops after the first such line
+
+
+def test_a_landmark_only_file_says_so(tmp_path):
+    p = _write(tmp_path / "lm.g2o", "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_TRACKXYZ 1 1 2 3\n")
+    with pytest.raises(InputError, match=r"landmark lines \(1 VERTEX_TRACKXYZ\)") as exc:
+        read_g2o(p)
+    assert exc.value.line == 2

@@ -89,3 +89,82 @@ def test_ground_truth_metrics_and_marginals(cli, tmp_path):
     assert min(cov3[k][k] for k in range(3)) > 0
     r3 = cli("posegraph", "--dataset", "pose2example", "--marginals", "99", "--json")
     assert r3.code == 2
+
+
+def test_chordal_failure_is_one_warning_line_not_a_traceback(cli, tmp_path):
+    # a chain with ids 0, 2, 4, ...: LAGO (gtsam.lago.initialize) throws IndexError map::at on it
+    lines = [f"VERTEX_SE2 {2 * v} {v} 0 0" for v in range(6)]
+    lines += [f"EDGE_SE2 {2 * v} {2 * v + 2} 1 0 0 1 0 0 1 0 1" for v in range(5)] + ["EDGE_SE2 0 10 5 0 0 1 0 0 1 0 1"]
+    (tmp_path / "gaps.g2o").write_text("\n".join(lines) + "\n")
+    r = cli("posegraph", "--input", "gaps.g2o", "--init", "chordal", "--json", "--out", "g.rrd")
+    assert r.code == 0, r.stderr
+    warn = [ln for ln in r.stderr.splitlines() if ln.startswith("warning: --init chordal")]
+    assert warn == [
+        "warning: --init chordal fell back to shonan (chordal failed: gtsam lago.initialize raised IndexError: map::at)"
+    ]
+    assert "Traceback" not in r.stderr
+    assert r.json["init"].startswith("shonan (chordal failed")
+    assert r.json["final_cost"] == pytest.approx(0.0, abs=1e-12)  # consistent measurements: zero cost
+
+
+def _indefinite_3d(tmp_path) -> str:
+    """A 3-D triangle whose third edge (line 6) has an indefinite information: blocks I and 2 I, coupling 2 I."""
+    import numpy as np
+
+    info = np.block([[np.eye(3), 2 * np.eye(3)], [2 * np.eye(3), 2 * np.eye(3)]])
+    good = " ".join(map(repr, np.eye(6)[np.triu_indices(6)].tolist()))
+    bad = " ".join(map(repr, info[np.triu_indices(6)].tolist()))
+    text = (
+        "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 0 0 0 0 0 1\nVERTEX_SE3:QUAT 2 1 1 0 0 0 0 1\n"
+        f"EDGE_SE3:QUAT 0 1 1.1 0 0 0 0 0 1 {good}\nEDGE_SE3:QUAT 1 2 0 0.9 0.1 0 0 0.05 0.99875 {good}\n"
+        f"EDGE_SE3:QUAT 0 2 1 1 0 0 0 0 1 {bad}\n"
+    )
+    (tmp_path / "indef.g2o").write_text(text)
+    return "indef.g2o"
+
+
+def test_indefinite_information_names_the_line_and_the_way_out(cli, tmp_path):
+    name = _indefinite_3d(tmp_path)
+    r = cli("posegraph", "--input", name, "--weights", "file", "--out", "i.rrd")
+    assert r.code == 2
+    assert "indef.g2o:6:" in r.stderr and "smallest eigenvalue -0.562" in r.stderr
+    assert "--weights sesync" in r.stderr and "Traceback" not in r.stderr
+    r = cli("posegraph", "--input", name, "--weights", "sesync", "--certify", "--json", "--out", "i.rrd")
+    assert r.code == 0, r.stderr
+    assert r.json["certified"] is True and r.json["final_cost"] < r.json["initial_cost"]
+
+
+def test_toro_edge2_in_g2o_order_is_read_and_noted(cli):
+    from calgraph.datasets.gtsam_data import gtsam_data_dir
+
+    r = cli("posegraph", "--input", str(gtsam_data_dir() / "w100_30.g2o"), "--json", "--out", "w.rrd")
+    assert r.code == 0, r.stderr
+    assert "note: 59 EDGE2 line(s) have their information in g2o order, read as such" in r.stderr
+    assert (r.json["poses"], r.json["edges"]) == (30, 59)
+
+
+def test_certify_sets_sesync_weights_with_a_notice_and_rejects_file_weights_before_reading(cli, tmp_path):
+    r = cli("posegraph", "--dataset", "pose3example-grid", "--certify", "--json", "--out", "c.rrd")
+    assert r.code == 0, r.stderr
+    assert "note: --certify solves the SE-Sync objective (--weights sesync)" in r.stderr
+    assert r.json["weights"] == "sesync" and r.json["certified"] is True
+    assert r.json["sesync_cost"] == r.json["final_cost"]
+    # explicit --weights file: an error naming the need, before the (missing) input is read
+    r = cli("posegraph", "--input", "missing.g2o", "--weights", "file", "--certify", "--out", "x.rrd")
+    assert r.code == 2
+    assert "--certify" in r.stderr and "use --weights sesync" in r.stderr and "not found" not in r.stderr
+    assert not (tmp_path / "x.rrd").exists()
+    h = cli("posegraph", "--help")
+    assert h.code == 0
+    text = " ".join(h.stdout.split())
+    assert "it is for the SE-Sync objective, so it sets --weights sesync (with --weights file it is an error)" in text
+    assert "(default file, or sesync with --certify)" in text
+
+
+def test_landmark_graph_is_refused_with_the_line_not_solved_without_its_landmarks(cli):
+    from calgraph.datasets.gtsam_data import gtsam_data_dir
+
+    r = cli("posegraph", "--input", str(gtsam_data_dir() / "victoriaPark_reduced_1k.g2o"), "--out", "v.rrd")
+    assert r.code == 2
+    assert "victoriaPark_reduced_1k.g2o:" in r.stderr and "606 LANDMARK2" in r.stderr
+    assert "unread tag" not in r.stderr and "Traceback" not in r.stderr
