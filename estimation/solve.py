@@ -93,7 +93,6 @@ def optimize(
             on_iteration(int(it), float(before), float(after))
 
     params.iterationHook = hook
-    initial_error = float(graph.error(initial))
     t0 = time.perf_counter()
     try:
         if method == "lm":
@@ -102,11 +101,12 @@ def optimize(
             opt = gtsam.GaussNewtonOptimizer(graph, initial, params)
         else:
             opt = gtsam.DoglegOptimizer(graph, initial, params)
+        initial_error = float(opt.error())  # graph.error(initial), evaluated once by the optimiser
         values = opt.optimize()
     except RuntimeError as exc:
         raise SolverError(f"gtsam {method} failed: {str(exc).strip().splitlines()[0] if str(exc) else exc!r}") from exc
     elapsed = time.perf_counter() - t0
-    final_error = float(graph.error(values))
+    final_error = float(opt.error())  # graph.error(values) of the returned values
     if final_error != final_error:  # NaN
         raise SolverError(f"gtsam {method} produced a non-finite cost")
     return SolveResult(

@@ -24,6 +24,7 @@ from calgraph.estimation.handeye.observability import Observability, analyse_obs
 from calgraph.estimation.handeye.residuals import (
     RESIDUALS,
     _hand_sigmas,
+    _inv,
     _pose_residual_gtsam,
     _Station,
     _station_eval,
@@ -123,9 +124,10 @@ def _make_factor(data: HandEyeData, st: _Station, i: int, noise: Any, hand_fixed
         Bm_inv = gtsam.Pose3(st.B_meas).inverse()
         Hf = None if hand_fixed is None else gtsam.Pose3(hand_fixed)
         setup = data.setup
+        hk = keys[-1]
 
         def pose_error(this: Any, values: Any, jac: Any) -> FloatArray:
-            H = Hf if Hf is not None else values.atPose3(keys[2])
+            H = Hf if Hf is not None else values.atPose3(hk)
             out = _pose_residual_gtsam(setup, values.atPose3(X_KEY), values.atPose3(Y_KEY), H, Bm_inv, jac is not None)
             if jac is not None:
                 jac[0] = out[1]
@@ -189,12 +191,14 @@ def build_graph(
     initial.insert(Y_KEY, gtsam.Pose3(Y0))
     H = np.asarray(data.T_base_hand, dtype=float)
     hand_noise = gtsam.noiseModel.Diagonal.Sigmas(_hand_sigmas(data))
+    pose_noise = _noise(_station_sigmas(data, _Station("pose")), robust, robust_k) if residual == "pose" else None
     for i, st in enumerate(_stations(data, residual)):
-        noise = _noise(_station_sigmas(data, st), robust, robust_k)
+        noise = pose_noise if pose_noise is not None else _noise(_station_sigmas(data, st), robust, robust_k)
         if errors_in_variables:
-            initial.insert(hand_key(i), gtsam.Pose3(H[i]))
+            Hi = gtsam.Pose3(H[i])
+            initial.insert(hand_key(i), Hi)
             hn = hand_noise if hand_covs is None else gtsam.noiseModel.Gaussian.Covariance(hand_covs[i])
-            graph.add(gtsam.PriorFactorPose3(hand_key(i), gtsam.Pose3(H[i]), hn))
+            graph.add(gtsam.PriorFactorPose3(hand_key(i), Hi, hn))
             graph.add(_make_factor(data, st, i, noise, None))
         else:
             graph.add(_make_factor(data, st, i, noise, H[i]))
@@ -258,15 +262,15 @@ def station_residuals(
 ) -> list[dict[str, float]]:
     """Per-station residual summary at ``(X, Y)`` (see :class:`HandEyeResult`)."""
     H = np.asarray(data.T_base_hand, dtype=float)
+    stations = _stations(data, residual)
+    if residual == "pose":
+        return _pose_station_residuals(data, stations, X, Y, H, T_base_hand_est)
     out = []
     hs = _hand_sigmas(data)
-    for i, st in enumerate(_stations(data, residual)):
+    for i, st in enumerate(stations):
         r, *_ = _station_eval(data, st, X, Y, H[i], False)
         row: dict[str, float] = {}
-        if residual == "pose":
-            row["rot_deg"] = float(np.degrees(np.linalg.norm(r[:3])))
-            row["trans_mm"] = float(1e3 * np.linalg.norm(r[3:]))
-        elif residual == "position":
+        if residual == "position":
             row["rms_mm"] = float(1e3 * np.sqrt(np.mean(r.reshape(-1, 3) ** 2) * 3))
         else:
             row["rms_px"] = float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2))
@@ -276,6 +280,36 @@ def station_residuals(
         if T_base_hand_est is not None:
             chi2 += float(np.sum((twist_from_transform(invert_transform(H[i]) @ Hi) / hs) ** 2))
         row["chi2"] = chi2
+        out.append(row)
+    return out
+
+
+def _pose_station_residuals(
+    data: HandEyeData,
+    stations: list[_Station],
+    X: FloatArray,
+    Y: FloatArray,
+    H: FloatArray,
+    T_base_hand_est: FloatArray | None,
+) -> list[dict[str, float]]:
+    """:func:`station_residuals` for the pose residual: the same arithmetic with the per-station constants hoisted."""
+    in_hand = data.setup == "eye_in_hand"
+    Xinv = _inv(X)
+    sig = _station_sigmas(data, stations[0])
+    hs = _hand_sigmas(data)
+    out = []
+    for i, st in enumerate(stations):
+        assert st.B_meas is not None
+        front = _inv(st.B_meas) @ Xinv
+        r = twist_from_transform(front @ (_inv(H[i]) if in_hand else H[i]) @ Y)
+        row = {"rot_deg": float(np.degrees(np.linalg.norm(r[:3]))), "trans_mm": float(1e3 * np.linalg.norm(r[3:]))}
+        if T_base_hand_est is None:
+            row["chi2"] = float(np.sum((r / sig) ** 2))
+        else:
+            Hi = T_base_hand_est[i]
+            r2 = twist_from_transform(front @ (_inv(Hi) if in_hand else Hi) @ Y)
+            chi2 = float(np.sum((r2 / sig) ** 2))
+            row["chi2"] = chi2 + float(np.sum((twist_from_transform(invert_transform(H[i]) @ Hi) / hs) ** 2))
         out.append(row)
     return out
 
