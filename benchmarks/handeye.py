@@ -14,12 +14,13 @@ Prints markdown tables (pasted into docs/benchmarks.md under "## Hand/eye calibr
 4. Real data: spread of the predicted target pose in the base frame (needs a real hand/eye
    dataset registered in ``datasets``).
 5. Speed: median wall time of a 20-station one-stage solve and the ratio to OpenCV's fastest
-   method in the same run.
+   method in the same run (``--speed`` runs only this part: the full run's 20-station pose cells).
 
 Usage::
 
     nice -n 10 python -m benchmarks.handeye            # full run
     python -m benchmarks.handeye --quick               # smoke run (a minute)
+    python -m benchmarks.handeye --speed               # only the speed table (about a minute)
     python -m benchmarks.handeye --executor dask --scheduler tcp://HOST:PORT   # trials on a cluster
 """
 
@@ -299,6 +300,34 @@ def real_data_table() -> str:
     return "\n".join(lines)
 
 
+def speed_table(cells: dict[tuple[float, float, float], dict[str, Any]], levels: list[Any]) -> str:
+    """Median wall time per method over the 20-station cells (all levels pooled), as ratios to OpenCV's fastest."""
+    n_speed = 20
+    times: dict[str, list[float]] = {}
+    for lv in levels:
+        for k, v in cells[lv]["times"].items():
+            times.setdefault(k, []).extend(v)
+    med = {k: float(np.median(v)) for k, v in times.items() if v}
+    cv_fast = min((k for k in med if k.startswith("OpenCV")), key=lambda k: med[k])
+    ours = "ours graph (pose, EIV)"
+    lines = [
+        f"**Speed** ({n_speed} stations, median over {len(times[ours])} solves in this run; "
+        f"load average {os.getloadavg()[0]:.2f} at the end)",
+        "",
+        "| method | median time (ms) | ratio to fastest OpenCV |",
+        "|---|---|---|",
+    ]
+    for k in sorted(med, key=lambda k: med[k]):
+        lines.append(f"| {k} | {1e3 * med[k]:.2f} | {med[k] / med[cv_fast]:.1f} |")
+    lines += [
+        "",
+        f"One-stage solve (closed-form start + LM + validation, no covariance): {1e3 * med[ours]:.1f} ms;",
+        f"fastest OpenCV method ({cv_fast}): {1e3 * med[cv_fast]:.2f} ms; ratio {med[ours] / med[cv_fast]:.1f}x.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
 def factor_overhead(n: int = 20, reps: int = 50) -> str:
     """Linearisation time of the station CustomFactors vs as many native BetweenFactorPose3 (same graph size)."""
     from calgraph.estimation.handeye import X_KEY, Y_KEY, build_graph, hand_key
@@ -339,6 +368,11 @@ def main() -> None:
     ap.add_argument("--png", default="docs/img/handeye_mc.png", help="plot of median error vs noise ('' for none)")
     ap.add_argument("--real-only", action="store_true", help="only the real-data spread table")
     ap.add_argument(
+        "--speed",
+        action="store_true",
+        help="only the speed table: the full run's 20-station pose cells (same seeds)",
+    )
+    ap.add_argument(
         "--cell",
         default=None,
         help="only one pose cell, 'STATIONS,LEVEL_INDEX' (e.g. 20,2), with the same seeds as the full run",
@@ -360,6 +394,17 @@ def main() -> None:
         print(txt + "\n")
         for m in miss:
             print(f"- {m}")
+        return
+    if args.speed:
+        from tqdm import tqdm
+
+        trials = args.trials or 200
+        cells = {}
+        with tqdm(total=trials * len(LEVELS), file=sys.stderr, desc="handeye speed") as bar:
+            for li, lv in enumerate(LEVELS):  # the 20-station pose cells of the full run, same seeds
+                cells[lv] = run_cell(20, lv, trials, args.seed + 100000 * 1 + 1000 * li, "pose", False, bar)
+        print(speed_table(cells, LEVELS))
+        print(factor_overhead())
         return
     if args.real_only:
         print("**Real data** (spread of the predicted target pose T_base_target across stations)\n")
@@ -407,24 +452,7 @@ def main() -> None:
             )
     print()
 
-    # speed at 20 stations, all levels pooled
-    n_speed = 20
-    times: dict[str, list[float]] = {}
-    for lv in levels:
-        for k, v in results[n_speed][lv]["times"].items():
-            times.setdefault(k, []).extend(v)
-    med = {k: float(np.median(v)) for k, v in times.items() if v}
-    cv_fast = min((k for k in med if k.startswith("OpenCV")), key=lambda k: med[k])
-    ours = "ours graph (pose, EIV)"
-    print(f"**Speed** ({n_speed} stations, median over {len(times[ours])} solves in this run)\n")
-    print("| method | median time (ms) | ratio to fastest OpenCV |")
-    print("|---|---|---|")
-    for k in sorted(med, key=lambda k: med[k]):
-        print(f"| {k} | {1e3 * med[k]:.2f} | {med[k] / med[cv_fast]:.1f} |")
-    print()
-    print(f"One-stage solve (closed-form start + LM + validation, no covariance): {1e3 * med[ours]:.1f} ms;")
-    print(f"fastest OpenCV method ({cv_fast}): {1e3 * med[cv_fast]:.2f} ms; ratio {med[ours] / med[cv_fast]:.1f}x.\n")
-
+    print(speed_table(results[20], levels))
     print(factor_overhead() + "\n")
     print("**Real data** (spread of the predicted target pose T_base_target across stations)\n")
     print(real_data_table())

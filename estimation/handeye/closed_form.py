@@ -368,12 +368,12 @@ def kronecker_axyb(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray
     so noise in one station does not enter twice.
     """
     n = A.shape[0]
-    C = np.stack([invert_transform(b) for b in B])
+    RC = np.swapaxes(B[:, :3, :3], 1, 2)  # rotations of C_i = B_i^-1
     # kron(P, Q)[3a + i, 3b + j] = P[a, b] Q[i, j], built for all stations at once
     I3 = np.eye(3)
     Kn = np.zeros((n, 9, 18))
     Kn[:, :, :9] = np.einsum("ab,nij->naibj", I3, A[:, :3, :3]).reshape(n, 9, 9)  # I (x) R_A
-    Kn[:, :, 9:] = -np.einsum("nba,ij->naibj", C[:, :3, :3], I3).reshape(n, 9, 9)  # R_C^T (x) I
+    Kn[:, :, 9:] = -np.einsum("nba,ij->naibj", RC, I3).reshape(n, 9, 9)  # R_C^T (x) I
     K = Kn.reshape(9 * n, 18)
     # null vector of K = eigenvector of the 18x18 K^T K with the smallest eigenvalue
     _, V = np.linalg.eigh(K.T @ K)
@@ -385,12 +385,14 @@ def kronecker_axyb(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray
         raise DegenerateError("rotation of X", "the Kronecker system has no rotation-like null vector")
     R_X = project_to_so3(Rx / scale)
     R_Y = project_to_so3(Ry / scale)
-    M = np.zeros((3 * n, 6))
-    rhs = np.zeros(3 * n)
+    M = np.zeros((n, 3, 6))
+    M[:, :, :3] = A[:, :3, :3]
+    M[:, :, 3:] = -I3
+    rhs = np.empty((n, 3))
     for i in range(n):
-        M[3 * i : 3 * i + 3, :3] = A[i, :3, :3]
-        M[3 * i : 3 * i + 3, 3:] = -np.eye(3)
-        rhs[3 * i : 3 * i + 3] = R_Y @ C[i, :3, 3] - A[i, :3, 3]
+        rhs[i] = R_Y @ (-RC[i] @ B[i, :3, 3]) - A[i, :3, 3]  # t_C = -R_B^T t_B
+    M = M.reshape(3 * n, 6)
+    rhs = rhs.reshape(3 * n)
     t, *_ = np.linalg.lstsq(M, rhs, rcond=None)
     return transform_from_rt(R_X, t[:3]), transform_from_rt(R_Y, t[3:])
 
