@@ -385,15 +385,13 @@ def kronecker_axyb(A: FloatArray, B: FloatArray) -> tuple[FloatArray, FloatArray
         raise DegenerateError("rotation of X", "the Kronecker system has no rotation-like null vector")
     R_X = project_to_so3(Rx / scale)
     R_Y = project_to_so3(Ry / scale)
-    M = np.zeros((n, 3, 6))
-    M[:, :, :3] = A[:, :3, :3]
-    M[:, :, 3:] = -I3
+    Mn = np.zeros((n, 3, 6))
+    Mn[:, :, :3] = A[:, :3, :3]
+    Mn[:, :, 3:] = -I3
     rhs = np.empty((n, 3))
     for i in range(n):
         rhs[i] = R_Y @ (-RC[i] @ B[i, :3, 3]) - A[i, :3, 3]  # t_C = -R_B^T t_B
-    M = M.reshape(3 * n, 6)
-    rhs = rhs.reshape(3 * n)
-    t, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+    t, *_ = np.linalg.lstsq(Mn.reshape(3 * n, 6), rhs.reshape(3 * n), rcond=None)
     return transform_from_rt(R_X, t[:3]), transform_from_rt(R_Y, t[3:])
 
 

@@ -309,7 +309,7 @@ def _pose_station_residuals(
             Hi = T_base_hand_est[i]
             r2 = twist_from_transform(front @ (_inv(Hi) if in_hand else Hi) @ Y)
             chi2 = float(np.sum((r2 / sig) ** 2))
-            row["chi2"] = chi2 + float(np.sum((twist_from_transform(invert_transform(H[i]) @ Hi) / hs) ** 2))
+            row["chi2"] = chi2 + float(np.sum((twist_from_transform(_inv(H[i]) @ Hi) / hs) ** 2))
         out.append(row)
     return out
 
