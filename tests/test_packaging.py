@@ -174,7 +174,7 @@ def test_wheel_installs_next_to_hugging_face_datasets(tmp_path):
     calgraph_script = py.parent / ("calgraph.exe" if os.name == "nt" else "calgraph")
     listed = _run([calgraph_script, "datasets", "list"], cwd=work, env=env, timeout=300)
     assert listed.returncode == 0 and "Traceback" not in listed.stderr, listed.stderr[-2000:]
-    table = (listed.stdout + listed.stderr).splitlines()  # the human table goes to stderr, JSON to stdout
+    table = listed.stdout.splitlines()  # the result (here the table) is on stdout
     kinds = [line.split()[1] for line in table if len(line.split()) > 1]
     assert "posegraph" in kinds, table
     as_json = _run([calgraph_script, "datasets", "list", "--json", "--kind", "posegraph"], cwd=work, env=env)

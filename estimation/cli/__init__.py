@@ -11,8 +11,9 @@ Each subcommand's module (``estimation/cli/<name>.py``) defines
 
 The recording's blueprint comes from :data:`calgraph.estimation.state.layout.VIEWS`.
 Common options on every job: ``--seed``, ``--out``, ``--spawn``, ``--serve``,
-``--json``, ``--quiet``. Exit codes: 0 success, 2 bad input, 3 degenerate or
-unobservable problem, 4 solver failure.
+``--json``, ``--quiet``. Streams: the result (text, or one JSON object with ``--json``) on stdout;
+progress, messages and errors on stderr (``--quiet`` keeps only errors there).
+Exit codes: 0 success, 2 bad input, 3 degenerate or unobservable problem, 4 solver failure.
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ JobContext = RunContext
 
 
 def _log_stderr(message: str) -> None:
-    """Human output, to stderr (never stdout, so ``--json`` stays clean)."""
+    """Progress and diagnostics, to stderr (stdout holds only the result)."""
     print(message, file=sys.stderr, flush=True)
 
 
@@ -125,8 +126,14 @@ def build_parser(
             out.add_argument("--out", metavar="FILE.rrd", help=f"recording to write (default {name}.rrd)")
             out.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead of writing a file")
             out.add_argument("--serve", action="store_true", help="serve the web viewer on loopback instead")
-        common.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
-        common.add_argument("--quiet", action="store_true", help="no progress or human output on stderr")
+        common.add_argument(
+            "--json", action="store_true", help="print the result as one JSON object on stdout (instead of text)"
+        )
+        common.add_argument(
+            "--quiet",
+            action="store_true",
+            help="no progress or messages on stderr (errors still); the result is on stdout",
+        )
     return parser
 
 
@@ -187,9 +194,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     if args.json:
         print(json.dumps(to_jsonable(result), allow_nan=False), flush=True)
-    elif not quiet:
+    else:
         fmt = getattr(mod, "format_human", None)
-        print(fmt(result) if fmt else _format_default(result), file=sys.stderr)
+        print(fmt(result) if fmt else _format_default(result), file=sys.stdout, flush=True)
     if serving:
         _serve_until_interrupted(ctx)
     return 0
