@@ -125,7 +125,22 @@ def build_parser(
             out = common.add_mutually_exclusive_group()
             out.add_argument("--out", metavar="FILE.rrd", help=f"recording to write (default {name}.rrd)")
             out.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead of writing a file")
-            out.add_argument("--serve", action="store_true", help="serve the web viewer on loopback instead")
+            out.add_argument(
+                "--serve",
+                action="store_true",
+                help="serve the web viewer instead (on 127.0.0.1 only, unless --bind)",
+            )
+            common.add_argument(
+                "--bind",
+                metavar="ADDR",
+                help="with --serve: the IP address to listen on (default 127.0.0.1; 0.0.0.0 for every interface)",
+            )
+            common.add_argument(
+                "--web-port", type=int, default=9090, metavar="N", help="with --serve: web viewer port (default 9090)"
+            )
+            common.add_argument(
+                "--grpc-port", type=int, default=9876, metavar="N", help="with --serve: recording port (default 9876)"
+            )
         common.add_argument(
             "--json", action="store_true", help="print the result as one JSON object on stdout (instead of text)"
         )
@@ -146,6 +161,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     mod = _load(args.command)
+    if getattr(mod, "RECORDS", True) and not args.serve:
+        given = [
+            o
+            for o, v in (
+                ("--bind", args.bind),
+                ("--web-port", args.web_port != 9090),
+                ("--grpc-port", args.grpc_port != 9876),
+            )
+            if v
+        ]
+        if given:
+            parser.error(f"{given[0]} needs --serve")
     quiet = bool(args.quiet)
     ctx = RunContext(
         state=SharedState(),
@@ -166,6 +193,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 out=args.out,
                 spawn=args.spawn,
                 serve=args.serve,
+                bind=args.bind or "127.0.0.1",
+                web_port=args.web_port,
+                grpc_port=args.grpc_port,
                 blueprint=make_blueprint(views, grid=args.command in GRID) if views else None,
                 recording_id=f"calgraph-{args.command}-seed{args.seed}",
             )
@@ -198,19 +228,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         fmt = getattr(mod, "format_human", None)
         print(fmt(result) if fmt else _format_default(result), file=sys.stdout, flush=True)
     if serving:
-        _serve_until_interrupted(ctx)
+        _serve_until_interrupted(ctx, sink)
     return 0
 
 
-def _serve_until_interrupted(ctx: RunContext) -> None:
-    """Keep the web viewer (http://127.0.0.1:9090) and its data server up until Ctrl-C."""
-    print("serving the web viewer at http://127.0.0.1:9090 (Ctrl-C to stop)", file=sys.stderr, flush=True)
+def _serve_until_interrupted(ctx: RunContext, sink: Any) -> None:
+    """Keep the web viewer and its data server up until Ctrl-C (or SIGTERM)."""
+    import signal
+
+    server = sink.server
+    where = f"{server.bind} ports {server.web_port} (web) and {server.grpc_port} (gRPC)"
+    ctx.log(f"serving the web viewer at {server.viewer_url} (listening on {where}; Ctrl-C to stop)")
+
+    def _interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _interrupt) if main_thread else None
     try:
         while True:
-            time.sleep(1.0)
+            time.sleep(0.2)
     except KeyboardInterrupt:
         pass
     finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
         ctx.state.close()
 
 
@@ -219,6 +263,8 @@ def _abandon(sink: Any) -> None:
     try:
         sink.rec.disconnect()
     finally:
+        if getattr(sink, "server", None) is not None:
+            sink.server.stop()
         partial = getattr(sink, "_partial", None)
         if partial is not None and partial.exists():
             partial.unlink()

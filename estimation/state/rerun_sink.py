@@ -16,8 +16,13 @@ half-written ``.rrd`` under the final name.
 from __future__ import annotations
 
 import os
+import socket
+import subprocess
+import sys
+import time
 import uuid
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +47,12 @@ from calgraph.estimation.state.store import (
     Write,
 )
 
-__all__ = ["RerunSink", "View", "make_blueprint", "open_recording", "read_entity_rows"]
+__all__ = ["RerunSink", "View", "WebServer", "make_blueprint", "open_recording", "read_entity_rows", "serve_web"]
+
+#: default address and ports of ``--serve`` (the web viewer over HTTP, the recording over gRPC)
+SERVE_BIND = "127.0.0.1"
+WEB_PORT = 9090
+GRPC_PORT = 9876
 
 
 def make_blueprint(views: Sequence[View], *, grid: bool = False) -> rrb.Blueprint:
@@ -88,10 +98,18 @@ class RerunSink:
     or serves the web viewer.
     """
 
-    def __init__(self, rec: rr.RecordingStream, *, partial_path: Path | None = None, final_path: Path | None = None):
+    def __init__(
+        self,
+        rec: rr.RecordingStream,
+        *,
+        partial_path: Path | None = None,
+        final_path: Path | None = None,
+        server: WebServer | None = None,
+    ):
         self.rec = rec
         self._partial = partial_path
         self._final = final_path
+        self.server = server
         self.closed = False
 
     def on_write(self, write: Write) -> None:
@@ -177,9 +195,125 @@ class RerunSink:
         if self.closed:
             return
         self.closed = True
-        self.rec.disconnect()
+        try:
+            self.rec.disconnect()
+        finally:
+            if self.server is not None:
+                self.server.stop()
         if self._partial is not None and self._final is not None:
             os.replace(self._partial, self._final)
+
+
+def _rerun_executable() -> str:
+    """The ``rerun`` viewer binary shipped in the rerun-sdk wheel (``rerun_cli/rerun``), else ``rerun`` on PATH."""
+    import importlib.util
+    import shutil
+
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        exe = Path(spec.origin).parent / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+        if exe.is_file():
+            return str(exe)
+    found = shutil.which("rerun")
+    if found is None:
+        raise InputError("the rerun viewer binary was not found (install rerun-sdk)", field="--serve")
+    return found
+
+
+def _connect_host(bind: str) -> str:
+    """The address a local client uses to reach a server bound to ``bind`` (loopback for the wildcards)."""
+    return {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}.get(bind, bind)  # noqa: S104
+
+
+def _url_host(host: str) -> str:
+    return f"[{host}]" if ":" in host else host
+
+
+@dataclass
+class WebServer:
+    """A ``rerun --serve-web`` process: the web viewer (HTTP) and the recording's gRPC proxy on ``bind``.
+
+    rerun-sdk 0.41's own ``serve_web_viewer`` always listens on every interface (0.0.0.0) and has no
+    address parameter (rerun issue #5882); the ``rerun`` binary's ``--bind`` applies to both servers.
+    """
+
+    process: subprocess.Popen[bytes]
+    bind: str
+    web_port: int
+    grpc_port: int
+
+    @property
+    def grpc_url(self) -> str:
+        """Where the SDK (and a native viewer) connects: ``rerun+http://HOST:PORT/proxy``."""
+        return f"rerun+http://{_url_host(_connect_host(self.bind))}:{self.grpc_port}/proxy"
+
+    @property
+    def viewer_url(self) -> str:
+        """The web viewer's address, opening this recording."""
+        from urllib.parse import quote
+
+        host = _url_host(_connect_host(self.bind))
+        return f"http://{host}:{self.web_port}?url={quote(self.grpc_url, safe='')}"
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Terminate the server process (kill it if it does not exit within ``timeout_s``)."""
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout_s)
+
+
+def _accepts(host: str, port: int) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def serve_web(
+    bind: str = SERVE_BIND, web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT, *, timeout_s: float = 20.0
+) -> WebServer:
+    """Start the web viewer on ``bind:web_port`` and its gRPC proxy on ``bind:grpc_port``; wait until both listen.
+
+    ``bind`` is an IP address (default loopback only; ``0.0.0.0`` or ``::`` for every interface).
+    :class:`InputError` (field ``--serve``) if a port is taken or the server does not start in ``timeout_s``.
+    """
+    try:
+        socket.getaddrinfo(bind, None, flags=socket.AI_NUMERICHOST)
+    except socket.gaierror:
+        raise InputError(f"expected an IP address, got {bind!r}", field="--bind") from None
+    host = _connect_host(bind)
+    for port, option in ((web_port, "--web-port"), (grpc_port, "--grpc-port")):
+        if not 0 < port < 65536:
+            raise InputError(f"expected a port 1..65535, got {port}", field=option)
+        if _accepts(host, port):
+            raise InputError(f"port {port} on {bind} is already in use", field=option)
+    cmd = [
+        _rerun_executable(),
+        "--serve-web",
+        "--bind",
+        bind,
+        "--port",
+        str(grpc_port),
+        "--web-viewer-port",
+        str(web_port),
+    ]
+    env = {**os.environ, "RUST_LOG": "warn"}
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=None, env=env)
+    server = WebServer(proc, bind, web_port, grpc_port)
+    deadline = time.monotonic() + timeout_s
+    while not (_accepts(host, grpc_port) and _accepts(host, web_port)):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            server.stop()
+            raise InputError(
+                f"the rerun web viewer did not start on {bind} (ports {web_port}, {grpc_port})", field="--serve"
+            )
+        time.sleep(0.05)
+    return server
 
 
 def open_recording(
@@ -188,6 +322,9 @@ def open_recording(
     out: str | os.PathLike[str] | None = None,
     spawn: bool = False,
     serve: bool = False,
+    bind: str = SERVE_BIND,
+    web_port: int = WEB_PORT,
+    grpc_port: int = GRPC_PORT,
     blueprint: rrb.Blueprint | None = None,
     recording_id: str | None = None,
 ) -> RerunSink:
@@ -202,7 +339,10 @@ def open_recording(
     spawn
         Open a native viewer instead of writing a file.
     serve
-        Serve the web viewer on loopback instead of writing a file.
+        Serve the web viewer instead of writing a file: HTTP on ``bind:web_port``, the recording over
+        gRPC on ``bind:grpc_port`` (see :func:`serve_web`; the sink's ``server`` stops with it).
+    bind, web_port, grpc_port
+        Address (default loopback only) and ports of ``serve``.
     blueprint
         Layout sent with the recording.
     recording_id
@@ -213,9 +353,9 @@ def open_recording(
         rec.spawn(default_blueprint=blueprint)
         return RerunSink(rec)
     if serve:
-        uri = rec.serve_grpc(default_blueprint=blueprint)
-        rr.serve_web_viewer(connect_to=uri, open_browser=False)
-        return RerunSink(rec)
+        server = serve_web(bind, web_port, grpc_port)
+        rec.connect_grpc(server.grpc_url, default_blueprint=blueprint)
+        return RerunSink(rec, server=server)
     if out is None:
         out = f"{job}.rrd"
     final = Path(out)
