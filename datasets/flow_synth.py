@@ -17,6 +17,7 @@ translational image motion is ``pixel_motion`` pixels per frame.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import partial
 
@@ -232,6 +233,7 @@ def make_sequence(
     focal_px: float | None = None,
     T_world_scene: ArrayLike | None = None,
     seed: int = 0,
+    progress: Callable[[Iterable[int]], Iterable[int]] | None = None,
 ) -> FlowSequence:
     """Render a seeded sequence of ``frames`` images of a named scene with exact range.
 
@@ -260,6 +262,8 @@ def make_sequence(
         The images do not change. Default identity.
     seed
         Texture and noise seed.
+    progress
+        Wraps the loop over the frames being rendered (e.g. in a progress bar); None: no wrapping.
     """
     if frames < 2:
         raise InputError(f"need at least 2 frames, got {frames}", field="frames")
@@ -307,7 +311,7 @@ def make_sequence(
     rng = np.random.default_rng([seed, 5101])
     images = np.empty((frames, height, width))
     ranges = np.empty((frames, height, width))
-    for k in range(frames):
+    for k in progress(range(frames)) if progress is not None else range(frames):
         img, rk = render(
             sc,
             Ts[k],

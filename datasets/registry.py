@@ -72,13 +72,20 @@ def list_datasets(kind: str | None = None) -> list[DatasetInfo]:
     return sorted(items, key=lambda d: (d.kind, d.name))
 
 
-def info(name: str) -> DatasetInfo:
-    """The :class:`DatasetInfo` of ``name``; :class:`InputError` listing the known names if unknown."""
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        known = ", ".join(sorted(_REGISTRY))
-        raise InputError(f"unknown dataset {name!r}; known: {known}", field="dataset") from None
+def info(name: str, kind: str | None = None, *, field: str = "dataset") -> DatasetInfo:
+    """The :class:`DatasetInfo` of ``name``; with ``kind``, it must be a dataset of that kind.
+
+    :class:`InputError` (naming ``field``) for an unknown name or one of another kind, listing the
+    known names (those of ``kind`` if given).
+    """
+    d = _REGISTRY.get(name)
+    if d is not None and (kind is None or d.kind == kind):
+        return d
+    names = ", ".join(sorted((x.name for x in list_datasets(kind)), key=str.lower)) or "none"
+    what = f"{kind} dataset" if kind else "dataset"
+    if d is None:
+        raise InputError(f"unknown {what} {name!r}; known: {names}", field=field)
+    raise InputError(f"dataset {name!r} is a {d.kind} dataset, not a {kind} one; {kind} datasets: {names}", field=field)
 
 
 def load(name: str, **params: Any) -> Any:

@@ -17,7 +17,7 @@ map's objects, then among walking people.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -125,6 +125,11 @@ class DemoResult:
     reports: list[StageReport] = field(default_factory=list)
 
 
+def _no_progress(iterable: Iterable[Any], *, total: int | None = None, desc: str = "") -> Iterable[Any]:
+    """The default ``progress``: the iterable as is."""
+    return iterable
+
+
 def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
     t0 = time.perf_counter()
     out = fn()
@@ -179,7 +184,7 @@ def perception_stage(
     X_est: FloatArray,
     state: SharedState,
     *,
-    progress: Callable[[Any], Any] = lambda it: it,
+    progress: Callable[..., Iterable[Any]] = _no_progress,
     max_rel_std: float = 0.05,
     max_range_m: float = MAP_RANGE_M[1],
 ) -> tuple[list[AreaMap], StageReport]:
@@ -197,7 +202,8 @@ def perception_stage(
         origin = odom[views[0]] if name == "B" else odom[0]
         T_world_map_true = planar_pose_matrix(world.base_true[views[0]] if name == "B" else world.base_true[0])
         T_map_cams, pts, pv, rel, valid = [], [], [], [], []
-        for v, k in enumerate(progress(views)):
+        desc = f"range from flow, area {name}: {len(views)} views"
+        for v, k in enumerate(progress(views, total=len(views), desc=desc)):
             cap = capture_view(world, int(k))
             T_map_base = planar_pose_matrix(relative_planar(origin, odom[k]))
             T_map_cam = np.array([T_map_base @ Th @ X_est for Th in cap.T_base_hand])
@@ -503,9 +509,13 @@ def run_demo(
     config: DemoConfig | None = None,
     state: SharedState | None = None,
     *,
-    progress: Callable[[Any], Any] = lambda it: it,
+    progress: Callable[..., Iterable[Any]] = _no_progress,
 ) -> DemoResult:
-    """Run every stage on the seeded demo world; each writes into ``state``."""
+    """Run every stage on the seeded demo world; each writes into ``state``.
+
+    ``progress(iterable, *, total, desc)`` wraps the loops over the view points of each area (e.g. in a
+    progress bar; :class:`~calgraph.estimation.jobs.RunContext`'s ``progress`` fits).
+    """
     state = state or SharedState()
     world = make_demo_world(config)
     reports = []

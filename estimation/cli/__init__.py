@@ -7,12 +7,16 @@ Each subcommand's module (``estimation/cli/<name>.py``) defines
   ``calgraph --help`` imports no estimator);
 - ``run(args, ctx) -> dict``: calls the job's library function (:data:`calgraph.estimation.jobs.JOBS`)
   with ``vars(args)`` and returns its result;
-- optionally ``RECORDS = False`` for jobs that write no recording, and ``format_human(result) -> str``.
+- optionally ``RECORDS = False`` for jobs that write no recording, ``SEEDED = False`` for jobs without
+  randomness (no ``--seed``), ``format_human(result) -> str`` (the result on stdout, without output
+  paths), and ``OUTPUTS`` (result keys naming files the job wrote besides :data:`OUTPUT_KEYS`);
+  every output path is printed once at the end, on stderr.
 
 The recording's blueprint comes from :data:`calgraph.estimation.state.layout.VIEWS`.
-Common options on every job: ``--seed``, ``--out``, ``--spawn``, ``--serve``,
-``--json``, ``--quiet``. Streams: the result (text, or one JSON object with ``--json``) on stdout;
-progress, messages and errors on stderr (``--quiet`` keeps only errors there).
+Common options: ``--seed`` (not on jobs with ``SEEDED = False``), ``--out``, ``--spawn``, ``--serve``
+(with ``--bind``, ``--web-port``, ``--grpc-port``), ``--json``, ``--quiet``. Streams: the result
+(text, or one JSON object with ``--json``) on stdout; progress, messages and errors on stderr
+(``--quiet`` keeps only errors there).
 Exit codes: 0 success, 2 bad input, 3 degenerate or unobservable problem, 4 solver failure.
 """
 
@@ -120,7 +124,8 @@ def build_parser(
         if command is None or name == command:
             mod.add_arguments(p)
         common = p.add_argument_group("common options")
-        common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+        if getattr(mod, "SEEDED", True):
+            common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
         if getattr(mod, "RECORDS", True):
             out = common.add_mutually_exclusive_group()
             out.add_argument("--out", metavar="FILE.rrd", help=f"recording to write (default {name}.rrd)")
@@ -176,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     quiet = bool(args.quiet)
     ctx = RunContext(
         state=SharedState(),
-        seed=int(args.seed),
+        seed=int(getattr(args, "seed", 0)),
         log_fn=None if quiet else _log_stderr,
         progress_fn=None if quiet else _progress_stderr,
     )
@@ -203,7 +208,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         result = mod.run(args, ctx)
         result = dict(result)
         result.setdefault("command", args.command)
-        result.setdefault("seed", int(args.seed))
+        if hasattr(args, "seed"):
+            result.setdefault("seed", int(args.seed))
         result.setdefault("time_s", time.perf_counter() - t0)
         serving = sink is not None and bool(args.serve)
         if sink is not None and not serving:
@@ -227,27 +233,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         fmt = getattr(mod, "format_human", None)
         print(fmt(result) if fmt else _format_default(result), file=sys.stdout, flush=True)
+    for path in output_paths(mod, result):
+        ctx.log(f"wrote {path}" + (f" (open it with: rerun {path})" if path == result.get("recording") else ""))
     if serving:
         _serve_until_interrupted(ctx, sink)
     return 0
 
 
 def _serve_until_interrupted(ctx: RunContext, sink: Any) -> None:
-    """Keep the web viewer and its data server up until Ctrl-C (or SIGTERM)."""
+    """Keep the web viewer and its data server up until Ctrl-C (or SIGTERM), then stop them."""
     import signal
-
-    server = sink.server
-    where = f"{server.bind} ports {server.web_port} (web) and {server.grpc_port} (gRPC)"
-    ctx.log(f"serving the web viewer at {server.viewer_url} (listening on {where}; Ctrl-C to stop)")
+    import threading
 
     def _interrupt(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
-    import threading
-
+    server = sink.server
+    where = f"{server.bind} ports {server.web_port} (web) and {server.grpc_port} (gRPC)"
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _interrupt) if main_thread else None
     try:
+        ctx.log(f"serving the web viewer at {server.viewer_url} (listening on {where}; Ctrl-C to stop)")
         while True:
             time.sleep(0.2)
     except KeyboardInterrupt:
@@ -269,6 +275,17 @@ def _abandon(sink: Any) -> None:
         if partial is not None and partial.exists():
             partial.unlink()
         sink.closed = True
+
+
+#: result keys that name a file the run wrote (a CLI module's ``OUTPUTS`` adds its own)
+OUTPUT_KEYS = ("recording", "plot", "written", "range_file", "markdown_file")
+
+
+def output_paths(mod: ModuleType, result: dict[str, Any]) -> list[str]:
+    """The files a run wrote, in the order of :data:`OUTPUT_KEYS` then the module's ``OUTPUTS``, each once."""
+    keys = (*OUTPUT_KEYS, *getattr(mod, "OUTPUTS", ()))
+    paths = [str(result[k]) for k in keys if result.get(k)]
+    return list(dict.fromkeys(paths))
 
 
 def _format_default(result: dict[str, Any]) -> str:

@@ -9,6 +9,9 @@ from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "run a sweep spec (YAML/JSON) as independent tasks, in-process, in local processes or on Dask"
 RECORDS = False
+SEEDED = False
+#: the results file is written (appended to) by the run
+OUTPUTS = ("results",)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,7 +45,6 @@ def format_human(result: dict[str, Any]) -> str:
         f"batch {result['job']}: {result['tasks']} task(s), ran {result['ran']}, skipped {result['skipped']} "
         f"(already done), failed {result['failed']}; {result['sweep_time_s']:.2f} s on {result['executor']} "
         f"x{result['workers']}",
-        f"results: {result['results']}",
     ]
     for e in result["errors"]:
         lines.append(f"  {e['count']} x {e['error']}")

@@ -9,6 +9,7 @@ from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "summarise a batch results file: markdown tables (median, p90 per group) and PNG plots"
 RECORDS = False
+SEEDED = False
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,5 +30,4 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
 
 def format_human(result: dict[str, Any]) -> str:
     head = f"{result['records']} record(s), {result['failed']} failed, from {result['results']}"
-    tail = [f"plot: {result['plot']}"] if "plot" in result else []
-    return "\n".join([head, "", result["markdown"], *tail])
+    return "\n".join([head, "", result["markdown"]])

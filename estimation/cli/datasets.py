@@ -9,6 +9,7 @@ from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "list the registered datasets (real files located at run time, and seeded generators)"
 RECORDS = False
+SEEDED = False
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -21,10 +22,10 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
 
 
 def format_human(result: dict[str, Any]) -> str:
-    rows = result["datasets"]
-    w = max([len(r["name"]) for r in rows] + [4])
-    lines = [f"{'name':<{w}}  {'kind':<9}  {'size':<28}  description"]
-    for r in rows:
+    """One row per dataset: name, kind, size, units and frames, description [source]."""
+    rows = [["name", "kind", "size", "units, frames", "description [source]"]]
+    for r in result["datasets"]:
         size = r["size"] if r["available"] else "(not available here)"
-        lines.append(f"{r['name']:<{w}}  {r['kind']:<9}  {size:<28}  {r['description']} [{r['source']}]")
-    return "\n".join(lines)
+        rows.append([r["name"], r["kind"], size, r["units_frames"], f"{r['description']} [{r['source']}]"])
+    widths = [max(len(row[i]) for row in rows) for i in range(4)]
+    return "\n".join("  ".join([*(c.ljust(w) for c, w in zip(row, widths, strict=False)), row[4]]) for row in rows)

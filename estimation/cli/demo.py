@@ -25,7 +25,4 @@ def format_human(result: dict[str, Any]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    lines.append(
-        f"recording: {result.get('recording', '(viewer)')}   (open it with: rerun {result.get('recording', '')})"
-    )
     return "\n".join(lines)

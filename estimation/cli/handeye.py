@@ -89,5 +89,4 @@ def format_human(result: dict[str, Any]) -> str:
             f"CasADi cross-check: |dX| {c['rot_diff_deg']:.2e} deg, {1e3 * c['trans_diff_m']:.2e} mm; "
             f"cost difference {c['cost_diff']:.2e}"
         )
-    lines.append(f"recording: {result.get('recording', '(viewer)')}")
     return "\n".join(lines)

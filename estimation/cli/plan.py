@@ -43,6 +43,4 @@ def format_human(result: dict[str, Any]) -> str:
     if result.get("arrival_time") is not None:
         s += f", arrival {result['arrival_time']:.4f} s"
     s += f"; {result['expanded']} expanded, {result['visibility_tests']} visibility tests"
-    if "recording" in result:
-        s += f"\nrecording: {result['recording']}"
     return s

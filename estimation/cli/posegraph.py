@@ -72,6 +72,4 @@ def format_human(result: dict[str, Any]) -> str:
             f"  ATE {result['ate_rmse_m']:.4g} m, "
             f"RPE {result['rpe_rmse_m']:.4g} m / {result['rpe_rot_rmse_deg']:.3g} deg"
         )
-    if "written" in result:
-        lines.append(f"  wrote {result['written']}")
     return "\n".join(lines)

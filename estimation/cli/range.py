@@ -43,18 +43,18 @@ def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
     return call_job("range", args, ctx)
 
 
+def _metres(value: float | None) -> str:
+    return "none (no valid pixel)" if value is None else f"{value:.3f} m"
+
+
 def format_human(result: dict[str, Any]) -> str:
     lines = [
         f"range from flow ({result['model']}, {result['shape'][0]} frames of "
         f"{result['shape'][2]}x{result['shape'][1]} px)",
         f"  valid pixels   {100 * result['valid_fraction']:.1f} %",
-        f"  median range   {result['median_range_m']} m",
+        f"  median range   {_metres(result['median_range_m'])}",
         f"  estimate time  {result['estimate_time_s'] * 1e3:.1f} ms ({result['megapixels_per_s']:.2f} MP/s)",
     ]
     if "median_rel_error" in result:
         lines.append(f"  median rel err {100 * result['median_rel_error']:.2f} % (vs ground truth)")
-    if "range_file" in result:
-        lines.append(f"  range written  {result['range_file']}")
-    if "recording" in result:
-        lines.append(f"  recording      {result['recording']}")
     return "\n".join(lines)

@@ -71,9 +71,7 @@ def _grid(text: str | None, dim: int) -> int | list[int]:
 def _load(input: str | None, dataset: str, seed: int) -> ClusterData:
     if input is not None:
         return ClusterData(load_points_csv(input), name=str(input))
-    d = datasets.info(dataset)
-    if d.kind != "cluster":
-        raise InputError(f"dataset {dataset!r} is of kind {d.kind!r}, expected 'cluster'", field="dataset")
+    datasets.info(dataset, kind="cluster", field="--dataset")
     data = datasets.load(dataset, seed=seed)
     if not isinstance(data, ClusterData):  # pragma: no cover - registry contract
         raise InputError(f"dataset {dataset!r} did not return points", field="dataset")

@@ -42,7 +42,7 @@ def demo(
     ctx.log(f"calgraph demo: seed {cfg.seed}, {'small' if small else 'full'} world")
     if plot and not plot.endswith(".png"):
         raise InputError(f"plot file must end in .png, got {plot!r}", field="--plot")
-    result = run_demo(cfg, ctx.state, progress=lambda it: ctx.progress(it, desc="views"))
+    result = run_demo(cfg, ctx.state, progress=ctx.progress)
     if plot:
         plot_demo(result, plot)
     stages = {

@@ -35,9 +35,7 @@ def _load(input: str | None, dataset: str | None, stations: int | None, seed: in
     from calgraph import datasets
 
     name = dataset or "handeye_synth"
-    info = datasets.info(name)
-    if info.kind != "handeye":
-        raise InputError(f"dataset {name!r} is a {info.kind} dataset, not handeye", field="--dataset")
+    datasets.info(name, kind="handeye", field="--dataset")
     params: dict[str, Any] = {"seed": seed}
     if stations is not None:
         params["n_stations"] = stations

@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 
 from calgraph.datasets.mapmerge_json import read_mapmerge_json
-from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
@@ -38,9 +37,7 @@ def _load(input: str | None, dataset: str, seed: int, scene_seed: int | None) ->
         return read_mapmerge_json(input)
     from calgraph import datasets
 
-    info = datasets.info(dataset)
-    if info.kind != "mapmerge":
-        raise InputError(f"dataset {dataset!r} is a {info.kind} dataset, not a mapmerge one", field="--dataset")
+    info = datasets.info(dataset, kind="mapmerge", field="--dataset")
     if info.source.startswith("synthetic"):
         seed = seed if scene_seed is None else scene_seed
         return datasets.load(dataset, seed=int(seed))  # type: ignore[no-any-return]
@@ -147,7 +144,7 @@ def mapmerge(
         if truth is None:
             truth = res.matches
             ctx.log("no true matching in the input: sweeping against this run's matching")
-        sw = threshold_sweep(pair.map_a, pair.map_b, truth, replace(cfg), prior_T_a_b=prior)
+        sw = threshold_sweep(pair.map_a, pair.map_b, truth, replace(cfg), prior_T_a_b=prior, progress=ctx.progress)
         out["threshold_range_m"] = list(sw.threshold_range_m) if sw.threshold_range_m else None
         out["freedom_of_threshold"] = sw.freedom
         out["sweep"] = {"eps_grid_m": sw.eps_grid_m, "success": sw.success}
@@ -171,7 +168,9 @@ def format_human(result: dict[str, Any]) -> str:
             f"true matching: {result.get('true_matching')}"
         )
     if "freedom_of_threshold" in result:
-        lines.append(f"freedom of threshold: {result['freedom_of_threshold']:.2f} over {result['threshold_range_m']}")
+        rng = result["threshold_range_m"]
+        where = f"eps0 {rng[0]:.3f} .. {rng[1]:.3f} m" if rng else "no eps0 finds the true matching"
+        lines.append(f"freedom of threshold: {result['freedom_of_threshold']:.2f} ({where})")
     if "cross_check" in result:
         c = result["cross_check"]
         lines.append(f"CasADi cross-check: rotation {c['rot_diff_deg']:.2e} deg, translation {c['trans_diff_m']:.2e} m")

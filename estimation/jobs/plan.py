@@ -92,13 +92,12 @@ def plan(
     if input:
         problem = load_problem(input)
     else:
-        info = datasets.info(dataset)
-        if info.kind != "planning":
-            raise InputError(f"dataset {dataset!r} is of kind {info.kind!r}, not planning", field="dataset")
+        datasets.info(dataset, kind="planning", field="--dataset")
         problem = problem_from_dict(datasets.load(dataset, seed=ctx.seed), source=dataset)
     if frames < 2:
         raise InputError(f"frames must be >= 2, got {frames}", field="--frames")
-    ctx.log(f"planning with {algorithm} among {len(problem.obstacles)} obstacles")
+    used = algorithm if algorithm != "auto" else ("estar" if isinstance(problem, MovingProblem) else "vstar")
+    ctx.log(f"planning with {used} among {len(problem.obstacles)} obstacles")
     result = solve(problem, algorithm, join=join, speed=speed)
     log_plan(ctx.state, problem, result, frames=frames)
     out = result.to_json()

@@ -45,9 +45,7 @@ def _load(input: str | None, dataset: str | None, format: str) -> PoseGraph:
         reader = {"auto": read_posegraph, "g2o": read_g2o, "toro": read_toro}[format]
         return reader(input)
     name = dataset or DEFAULT_DATASET
-    info = datasets.info(name)
-    if info.kind != "posegraph":
-        raise InputError(f"dataset {name!r} is a {info.kind} dataset, not a pose graph", field="--dataset")
+    datasets.info(name, kind="posegraph", field="--dataset")
     g = datasets.load(name)
     if not isinstance(g, PoseGraph):
         raise InputError(f"dataset {name!r} did not load as a pose graph", field="--dataset")
@@ -130,7 +128,10 @@ def posegraph(
     ctx.log(
         f"pose graph: {graph.dim}-D, {len(graph.vertex_ids())} poses, {len(graph.edges)} edges ({t_load:.3f} s to load)"
     )
-
+    ctx.log(
+        f"{init} initialisation, then {optimizer} (at most {max_iterations} iterations): "
+        f"{len(graph.vertex_ids())} poses, {len(graph.edges)} edges ..."
+    )
     sol = solve_posegraph(
         graph,
         optimizer=optimizer,

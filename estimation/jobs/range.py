@@ -191,9 +191,7 @@ def range_image(
         data = load_npz(input)
         source = str(input)
     else:
-        info = datasets.info(dataset)
-        if info.kind != "range":
-            raise InputError(f"dataset {dataset!r} is a {info.kind} dataset, not a range one", field="--dataset")
+        datasets.info(dataset, kind="range", field="--dataset")
         w, h = _parse_size(size)
         seq = datasets.load(
             dataset,
@@ -204,6 +202,7 @@ def range_image(
             noise_sigma=image_noise,
             pixel_motion=pixel_motion,
             seed=ctx.seed,
+            progress=lambda it: ctx.progress(it, total=frames, desc=f"rendering {frames} frames of {w}x{h} px"),
         )
         cam = camera_model(K=seq.K) if seq.K is not None else camera_model(theta=seq.theta, phi=seq.phi)
         data = {"frames": seq.frames, "T_world_cam": seq.T_world_cam, "camera": cam, "range_m": seq.range_m}

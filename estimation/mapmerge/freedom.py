@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -65,12 +67,14 @@ def threshold_sweep(
     eps_grid_m: ArrayLike | None = None,
     prior_T_a_b: ArrayLike | None = None,
     hypotheses: HypothesisSet | None = None,
+    progress: Callable[..., Iterable[Any]] | None = None,
 ) -> SweepResult:
     """Sweep ``eps0`` over a log grid; report where the search still returns exactly ``true_matches``.
 
     The hypotheses (and their mutual-nearest pairs) do not depend on the
     threshold, so they are generated once (or passed in, to share them between
-    configurations) and only the evaluation and refinement run per threshold.
+    configurations) and only the evaluation and refinement run per threshold. ``progress(iterable, *,
+    total, desc)`` wraps the loop over the thresholds (e.g. in a progress bar).
     """
     cfg = (cfg or MatchConfig()).validate()
     grid = np.geomspace(0.01, 3.0, 33) if eps_grid_m is None else np.sort(np.asarray(eps_grid_m, dtype=float))
@@ -78,7 +82,10 @@ def threshold_sweep(
     hyps = hypotheses or generate_hypotheses(map_a, map_b, cfg, prior_T_a_b=prior_T_a_b, cap_m=cap)
     prepared = (_prep(map_a, hyps.planar), _prep(map_b, hyps.planar))
     ok = np.zeros(len(grid), dtype=bool)
-    for k, eps in enumerate(grid):
+    steps: Iterable[tuple[int, Any]] = enumerate(grid)
+    if progress is not None:
+        steps = progress(steps, total=len(grid), desc=f"threshold sweep: {len(grid)} values of eps0")
+    for k, eps in steps:
         c = replace(cfg, eps0_m=float(eps))
         try:
             m = select_matching(hyps, map_a, map_b, c, cap_m=cap, _prepared=prepared)

@@ -18,9 +18,30 @@ def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "demo.rrd"
     state = SharedState()
     state.add_sink(open_recording("demo", out=out))
-    result = run_demo(DemoConfig.small(seed=2), state)
+    result = run_demo(DemoConfig.small(seed=2), state, progress=_record_progress)
     state.close()
     return result, read_entity_rows(out)
+
+
+#: (desc, total, items yielded) of every progress bar the demo fixture's run asked for
+BARS: list[list] = []
+
+
+def _record_progress(iterable, *, total=None, desc=""):
+    bar = [desc, total, 0]
+    BARS.append(bar)
+    for item in iterable:
+        bar[2] += 1
+        yield item
+
+
+def test_the_progress_bars_say_what_they_count(demo):
+    result, _ = demo
+    world = result.world
+    assert [tuple(b) for b in BARS] == [
+        (f"range from flow, area A: {len(world.views_a)} views", len(world.views_a), len(world.views_a)),
+        (f"range from flow, area B: {len(world.views_b)} views", len(world.views_b), len(world.views_b)),
+    ]
 
 
 def test_each_stage_is_close_to_the_simulated_truth(demo):

@@ -16,7 +16,9 @@ def test_top_level_help_lists_every_command(cli):
 def test_every_subcommand_has_help_with_common_options(cli, name):
     r = cli(name, "--help")
     assert r.code == 0
-    assert "--seed" in r.stdout and "--json" in r.stdout
+    assert "--json" in r.stdout and "--quiet" in r.stdout
+    # --seed only where something is random (test_cli_output checks the others have none)
+    assert ("--seed" in r.stdout) == (name not in ("datasets", "batch", "batch-summary"))
 
 
 def test_datasets_list_names_the_gtsam_shipped_pose_graphs_with_sizes(cli):
