@@ -14,7 +14,7 @@ __all__ = ["RunContext", "LogFn", "ProgressFn"]
 
 T = TypeVar("T")
 
-#: ``log(message)``: one line of human output (the CLI prints it on stderr)
+#: ``log(message)``: one line of progress or diagnostics (the CLI prints it on stderr; the result goes to stdout)
 LogFn = Callable[[str], None]
 #: ``progress(iterable, *, total=None, desc="")``: wraps an iterable, e.g. in a tqdm bar
 ProgressFn = Callable[..., Iterable[Any]]
