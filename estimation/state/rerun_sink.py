@@ -266,6 +266,14 @@ class WebServer:
                 self.process.wait(timeout_s)
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child, between fork and exec
+    """Linux: ask for SIGTERM when the parent exits (``prctl(PR_SET_PDEATHSIG)``), so no server outlives it."""
+    import ctypes
+    import signal
+
+    ctypes.CDLL(None).prctl(1, int(signal.SIGTERM))
+
+
 def _accepts(host: str, port: int) -> bool:
     try:
         with socket.create_connection((host, port), timeout=0.2):
@@ -303,7 +311,17 @@ def serve_web(
         str(web_port),
     ]
     env = {**os.environ, "RUST_LOG": "warn"}
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=None, env=env)
+    # Its own session, so that Ctrl-C (SIGINT to the terminal's process group) reaches calgraph only,
+    # which then flushes the recording and stops the server; on Linux it also dies with calgraph.
+    proc = subprocess.Popen(
+        cmd,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=None,
+        env=env,
+        start_new_session=True,
+        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,  # noqa: PLW1509
+    )
     server = WebServer(proc, bind, web_port, grpc_port)
     deadline = time.monotonic() + timeout_s
     while not (_accepts(host, grpc_port) and _accepts(host, web_port)):

@@ -129,8 +129,38 @@ def test_calgraph_serve_is_loopback_only_and_stops_on_a_signal(sig: int) -> None
     assert code == 0
     out = proc.stdout.read() if proc.stdout else ""
     assert out.startswith("vstar: length ")  # the result on stdout, as without --serve
+    rest = proc.stderr.read() if proc.stderr else ""
+    assert "ERROR" not in rest, rest  # the recording was flushed before the server stopped
     gone, alive = psutil.wait_procs(children, timeout=10)
     assert not alive, "the rerun server outlived calgraph"
+
+
+def test_a_signal_to_the_whole_process_group_stops_calgraph_cleanly() -> None:
+    """Ctrl-C in a terminal signals the whole foreground group: the server stops only after the flush."""
+    proc, web, grpc = _serve_cli()
+    children = psutil.Process(proc.pid).children(recursive=True)
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(30) == 0
+    finally:
+        _stop(proc, signal.SIGKILL)
+    rest = proc.stderr.read() if proc.stderr else ""
+    assert "ERROR" not in rest, rest
+    gone, alive = psutil.wait_procs(children, timeout=10)
+    assert not alive
+
+
+def test_the_server_dies_with_a_killed_calgraph() -> None:
+    if not sys.platform.startswith("linux"):
+        pytest.skip("parent-death signal is Linux only")
+    proc, web, grpc = _serve_cli()
+    children = psutil.Process(proc.pid).children(recursive=True)
+    assert children
+    proc.kill()
+    proc.wait(10)
+    gone, alive = psutil.wait_procs(children, timeout=10)
+    assert not alive
+    assert _refused("127.0.0.1", web)
 
 
 def test_bind_opens_the_given_address() -> None:
