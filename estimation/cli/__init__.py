@@ -113,7 +113,8 @@ def build_parser(
     parser = _Parser(
         prog="calgraph",
         description="Optimisation-centric calibration and estimation for robotics.",
-        epilog="Every job writes a Rerun recording (open it with: rerun FILE.rrd).",
+        epilog="The result goes to stdout (text, or one JSON object with --json); progress, messages and the "
+        "files written go to stderr. Jobs write a Rerun recording (open it with: rerun FILE.rrd).",
     )
     from calgraph import __version__
 
