@@ -7,12 +7,17 @@ Each subcommand's module (``estimation/cli/<name>.py``) defines
   ``calgraph --help`` imports no estimator);
 - ``run(args, ctx) -> dict``: calls the job's library function (:data:`calgraph.estimation.jobs.JOBS`)
   with ``vars(args)`` and returns its result;
-- optionally ``RECORDS = False`` for jobs that write no recording, and ``format_human(result) -> str``.
+- optionally ``RECORDS = False`` for jobs that write no recording, ``SEEDED = False`` for jobs without
+  randomness (no ``--seed``), ``format_human(result) -> str`` (the result on stdout, without output
+  paths), and ``OUTPUTS`` (result keys naming files the job wrote besides :data:`OUTPUT_KEYS`);
+  every output path is printed once at the end, on stderr.
 
 The recording's blueprint comes from :data:`calgraph.estimation.state.layout.VIEWS`.
-Common options on every job: ``--seed``, ``--out``, ``--spawn``, ``--serve``,
-``--json``, ``--quiet``. Exit codes: 0 success, 2 bad input, 3 degenerate or
-unobservable problem, 4 solver failure.
+Common options: ``--seed`` (not on jobs with ``SEEDED = False``), ``--out``, ``--spawn``, ``--serve``
+(with ``--bind``, ``--web-port``, ``--grpc-port``), ``--json``, ``--quiet``. Streams: the result
+(text, or one JSON object with ``--json``) on stdout; progress, messages and errors on stderr
+(``--quiet`` keeps only errors there).
+Exit codes: 0 success, 2 bad input, 3 degenerate or unobservable problem, 4 solver failure.
 """
 
 from __future__ import annotations
@@ -65,7 +70,7 @@ JobContext = RunContext
 
 
 def _log_stderr(message: str) -> None:
-    """Human output, to stderr (never stdout, so ``--json`` stays clean)."""
+    """Progress and diagnostics, to stderr (stdout holds only the result)."""
     print(message, file=sys.stderr, flush=True)
 
 
@@ -108,7 +113,8 @@ def build_parser(
     parser = _Parser(
         prog="calgraph",
         description="Optimisation-centric calibration and estimation for robotics.",
-        epilog="Every job writes a Rerun recording (open it with: rerun FILE.rrd).",
+        epilog="The result goes to stdout (text, or one JSON object with --json); progress, messages and the "
+        "files written go to stderr. Jobs write a Rerun recording (open it with: rerun FILE.rrd).",
     )
     from calgraph import __version__
 
@@ -119,14 +125,36 @@ def build_parser(
         if command is None or name == command:
             mod.add_arguments(p)
         common = p.add_argument_group("common options")
-        common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+        if getattr(mod, "SEEDED", True):
+            common.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
         if getattr(mod, "RECORDS", True):
             out = common.add_mutually_exclusive_group()
             out.add_argument("--out", metavar="FILE.rrd", help=f"recording to write (default {name}.rrd)")
             out.add_argument("--spawn", action="store_true", help="open a Rerun viewer instead of writing a file")
-            out.add_argument("--serve", action="store_true", help="serve the web viewer on loopback instead")
-        common.add_argument("--json", action="store_true", help="print one JSON object on stdout, nothing else")
-        common.add_argument("--quiet", action="store_true", help="no progress or human output on stderr")
+            out.add_argument(
+                "--serve",
+                action="store_true",
+                help="serve the web viewer instead (on 127.0.0.1 only, unless --bind)",
+            )
+            common.add_argument(
+                "--bind",
+                metavar="ADDR",
+                help="with --serve: the IP address to listen on (default 127.0.0.1; 0.0.0.0 for every interface)",
+            )
+            common.add_argument(
+                "--web-port", type=int, default=9090, metavar="N", help="with --serve: web viewer port (default 9090)"
+            )
+            common.add_argument(
+                "--grpc-port", type=int, default=9876, metavar="N", help="with --serve: recording port (default 9876)"
+            )
+        common.add_argument(
+            "--json", action="store_true", help="print the result as one JSON object on stdout (instead of text)"
+        )
+        common.add_argument(
+            "--quiet",
+            action="store_true",
+            help="no progress or messages on stderr (errors still); the result is on stdout",
+        )
     return parser
 
 
@@ -139,10 +167,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     mod = _load(args.command)
+    if getattr(mod, "RECORDS", True) and not args.serve:
+        given = [
+            o
+            for o, v in (
+                ("--bind", args.bind),
+                ("--web-port", args.web_port != 9090),
+                ("--grpc-port", args.grpc_port != 9876),
+            )
+            if v
+        ]
+        if given:
+            parser.error(f"{given[0]} needs --serve")
     quiet = bool(args.quiet)
     ctx = RunContext(
         state=SharedState(),
-        seed=int(args.seed),
+        seed=int(getattr(args, "seed", 0)),
         log_fn=None if quiet else _log_stderr,
         progress_fn=None if quiet else _progress_stderr,
     )
@@ -159,6 +199,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 out=args.out,
                 spawn=args.spawn,
                 serve=args.serve,
+                bind=args.bind or "127.0.0.1",
+                web_port=args.web_port,
+                grpc_port=args.grpc_port,
                 blueprint=make_blueprint(views, grid=args.command in GRID) if views else None,
                 recording_id=f"calgraph-{args.command}-seed{args.seed}",
             )
@@ -166,7 +209,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         result = mod.run(args, ctx)
         result = dict(result)
         result.setdefault("command", args.command)
-        result.setdefault("seed", int(args.seed))
+        if hasattr(args, "seed"):
+            result.setdefault("seed", int(args.seed))
         result.setdefault("time_s", time.perf_counter() - t0)
         serving = sink is not None and bool(args.serve)
         if sink is not None and not serving:
@@ -187,23 +231,37 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     if args.json:
         print(json.dumps(to_jsonable(result), allow_nan=False), flush=True)
-    elif not quiet:
+    else:
         fmt = getattr(mod, "format_human", None)
-        print(fmt(result) if fmt else _format_default(result), file=sys.stderr)
+        print(fmt(result) if fmt else _format_default(result), file=sys.stdout, flush=True)
+    for path in output_paths(mod, result):
+        ctx.log(f"wrote {path}" + (f" (open it with: rerun {path})" if path == result.get("recording") else ""))
     if serving:
-        _serve_until_interrupted(ctx)
+        _serve_until_interrupted(ctx, sink)
     return 0
 
 
-def _serve_until_interrupted(ctx: RunContext) -> None:
-    """Keep the web viewer (http://127.0.0.1:9090) and its data server up until Ctrl-C."""
-    print("serving the web viewer at http://127.0.0.1:9090 (Ctrl-C to stop)", file=sys.stderr, flush=True)
+def _serve_until_interrupted(ctx: RunContext, sink: Any) -> None:
+    """Keep the web viewer and its data server up until Ctrl-C (or SIGTERM), then stop them."""
+    import signal
+    import threading
+
+    def _interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    server = sink.server
+    where = f"{server.bind} ports {server.web_port} (web) and {server.grpc_port} (gRPC)"
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _interrupt) if main_thread else None
     try:
+        ctx.log(f"serving the web viewer at {server.viewer_url} (listening on {where}; Ctrl-C to stop)")
         while True:
-            time.sleep(1.0)
+            time.sleep(0.2)
     except KeyboardInterrupt:
         pass
     finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
         ctx.state.close()
 
 
@@ -212,10 +270,23 @@ def _abandon(sink: Any) -> None:
     try:
         sink.rec.disconnect()
     finally:
+        if getattr(sink, "server", None) is not None:
+            sink.server.stop()
         partial = getattr(sink, "_partial", None)
         if partial is not None and partial.exists():
             partial.unlink()
         sink.closed = True
+
+
+#: result keys that name a file the run wrote (a CLI module's ``OUTPUTS`` adds its own)
+OUTPUT_KEYS = ("recording", "plot", "written", "range_file", "markdown_file")
+
+
+def output_paths(mod: ModuleType, result: dict[str, Any]) -> list[str]:
+    """The files a run wrote, in the order of :data:`OUTPUT_KEYS` then the module's ``OUTPUTS``, each once."""
+    keys = (*OUTPUT_KEYS, *getattr(mod, "OUTPUTS", ()))
+    paths = [str(result[k]) for k in keys if result.get(k)]
+    return list(dict.fromkeys(paths))
 
 
 def _format_default(result: dict[str, Any]) -> str:
