@@ -11,13 +11,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.state import SharedState
 from calgraph.estimation.state.rerun_sink import open_recording, serve_web
 
-psutil = pytest.importorskip("psutil")
 ROOT = Path(__file__).resolve().parents[3]
 
 
