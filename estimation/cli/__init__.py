@@ -23,11 +23,15 @@ Exit codes: 0 success, 2 bad input, 3 degenerate or unobservable problem, 4 solv
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import inspect
 import json
+import signal
 import sys
+import threading
 import time
+import traceback
 from collections.abc import Iterable, Iterator, Sequence
 from types import ModuleType
 from typing import Any, NoReturn, TypeVar
@@ -58,11 +62,26 @@ COMMANDS: dict[str, str] = {
 T = TypeVar("T")
 
 
+class _UsageError(Exception):
+    """A command-line usage error (raised by :class:`_Parser` instead of exiting, so that ``main`` reports it)."""
+
+    exit_code = 2
+
+    def __init__(self, prog: str, message: str) -> None:
+        self.prog = prog
+        self.message = message
+        super().__init__(f"{message} (see {prog} --help)")
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors and exit code 2."""
+    """argparse with one-line errors and exit code 2 (reported by :func:`main`, also under ``--json``)."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        raise _UsageError(self.prog, message)
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, stopped like Ctrl-C (a :class:`KeyboardInterrupt`, so every clean-up for Ctrl-C runs)."""
 
 
 #: what a subcommand's ``run`` gets besides its arguments (the jobs' run context)
@@ -158,14 +177,115 @@ def build_parser(
     return parser
 
 
+def _json_in(argv: Sequence[str]) -> bool:
+    """Whether a command line asks for ``--json`` (read from the tokens, so also when parsing it fails).
+
+    Counts ``--json`` and the prefixes argparse accepts for it alone (``--js``, ``--jso``; ``--j`` is
+    ambiguous with ``plan --join``), before a ``--`` that ends the options.
+    """
+    for a in argv:
+        if a == "--":
+            return False
+        if len(a) >= 4 and "--json".startswith(a):
+            return True
+    return False
+
+
+class _Report:
+    """How ``main`` reports a failure: one line on stderr and, with ``--json``, one JSON object on stdout."""
+
+    def __init__(self, argv: Sequence[str]) -> None:
+        name = _command_in(argv)
+        #: the subcommand, once known (from the command line, before parsing it)
+        self.command: str | None = name if name in COMMANDS else None
+        #: whether the user asked for ``--json``
+        self.json = _json_in(argv)
+        #: whether the result is already on stdout (a later failure then prints no second object)
+        self.result_printed = False
+
+    def fail(self, error: str, exit_code: int, *, line: str | None = None, prefix: str | None = None) -> int:
+        """Report a failure; returns ``exit_code``.
+
+        stderr gets ``PREFIX: LINE`` (``LINE`` defaults to ``error``, ``PREFIX`` to ``calgraph COMMAND``);
+        with ``--json``, stdout gets ``{"command", "error": error, "exit_code"}`` unless it holds the result.
+        """
+        prefix = prefix or (f"calgraph {self.command}" if self.command else "calgraph")
+        print(f"{prefix}: {error if line is None else line}", file=sys.stderr, flush=True)
+        if self.json and not self.result_printed:
+            obj: dict[str, Any] = {"command": self.command} if self.command else {}
+            obj.update(error=error, exit_code=exit_code)
+            print(json.dumps(obj), file=sys.stdout, flush=True)
+        return exit_code
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises :class:`_Terminated` (a ``KeyboardInterrupt``): a clean stop like Ctrl-C.
+
+    Only in the main thread, and only where SIGTERM has its default action (an ignored SIGTERM stays
+    ignored). A second SIGTERM during the clean-up is ignored; the previous handler is restored after.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGTERM)
+    if previous is not signal.SIG_DFL:
+        yield
+        return
+
+    def _terminate(signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise _Terminated
+
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit code."""
+    """Run the CLI; returns the exit code.
+
+    Every failure ends the same way: a one-line message on stderr and, with ``--json``, exactly one
+    JSON object ``{"command", "error", "exit_code"}`` on stdout (``command`` when known): usage errors
+    (exit 2), :class:`CalgraphError` (its ``exit_code``), Ctrl-C (130), SIGTERM (143) and internal
+    errors (1, after the traceback on stderr). An interrupted or failed run leaves no partial recording.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
+    report = _Report(argv)
+    try:
+        with _sigterm_as_interrupt():
+            return _main(argv, report)
+    except _UsageError as exc:
+        return report.fail(str(exc), exc.exit_code, line=f"error: {exc}", prefix=exc.prog)
+    except CalgraphError as exc:
+        return report.fail(str(exc), exc.exit_code, line=f"error: {exc}")
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, _Terminated):
+            return report.fail("terminated (SIGTERM)", 143)
+        return report.fail("interrupted", 130)
+    except Exception as exc:
+        traceback.print_exc(file=sys.stderr)
+        detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        return report.fail(f"internal error (this is a bug, please report it): {detail}", 1)
+
+
+def _main(argv: list[str], report: _Report) -> int:
+    """:func:`main` without its failure reporting: parse, run the job, print the result."""
     parser = build_parser(command=_command_in(argv) or "")
-    args = parser.parse_args(argv)
+    try:
+        args, extra = parser.parse_known_args(argv)
+    except SystemExit as exc:  # --help and --version (errors raise _UsageError)
+        return int(exc.code or 0)
+    prog = f"calgraph {args.command}" if args.command else parser.prog
+    if extra:  # reported by the subcommand, whose --help lists its options
+        raise _UsageError(prog, f"unrecognized arguments: {' '.join(extra)}")
+    report.json = bool(getattr(args, "json", report.json))
     if args.command is None:
         parser.print_help(sys.stderr)
-        return 2
+        raise _UsageError(parser.prog, "no command given")
+    report.command = args.command
     mod = _load(args.command)
     if getattr(mod, "RECORDS", True) and not args.serve:
         given = [
@@ -178,7 +298,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if v
         ]
         if given:
-            parser.error(f"{given[0]} needs --serve")
+            raise _UsageError(prog, f"{given[0]} needs --serve")
     quiet = bool(args.quiet)
     ctx = RunContext(
         state=SharedState(),
@@ -217,23 +337,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             ctx.state.close()
             if not args.spawn:
                 result.setdefault("recording", args.out or f"{args.command}.rrd")
-    except CalgraphError as exc:
-        if sink is not None:
-            _abandon(sink)
-        print(f"calgraph {args.command}: error: {exc}", file=sys.stderr)
-        if args.json:
-            print(json.dumps({"command": args.command, "error": str(exc), "exit_code": exc.exit_code}))
-        return exc.exit_code
-    except KeyboardInterrupt:
-        if sink is not None:
-            _abandon(sink)
-        print(f"calgraph {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except BaseException:
+        if sink is not None and not sink.closed:
+            _abandon_reporting(sink, args.command)
+        raise
     if args.json:
-        print(json.dumps(to_jsonable(result), allow_nan=False), flush=True)
+        text = json.dumps(to_jsonable(result), allow_nan=False)
     else:
         fmt = getattr(mod, "format_human", None)
-        print(fmt(result) if fmt else _format_default(result), file=sys.stdout, flush=True)
+        text = fmt(result) if fmt else _format_default(result)
+    print(text, file=sys.stdout, flush=True)
+    report.result_printed = True
     for path in output_paths(mod, result):
         ctx.log(f"wrote {path}" + (f" (open it with: rerun {path})" if path == result.get("recording") else ""))
     if serving:
@@ -243,8 +357,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _serve_until_interrupted(ctx: RunContext, sink: Any) -> None:
     """Keep the web viewer and its data server up until Ctrl-C (or SIGTERM), then stop them."""
-    import signal
-    import threading
 
     def _interrupt(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
@@ -263,6 +375,14 @@ def _serve_until_interrupted(ctx: RunContext, sink: Any) -> None:
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
         ctx.state.close()
+
+
+def _abandon_reporting(sink: Any, command: str) -> None:
+    """:func:`_abandon`, saying on stderr if that fails (the run's own error is what gets reported)."""
+    try:
+        _abandon(sink)
+    except Exception as exc:
+        print(f"calgraph {command}: could not remove the unfinished recording: {exc}", file=sys.stderr)
 
 
 def _abandon(sink: Any) -> None:
