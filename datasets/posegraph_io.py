@@ -76,7 +76,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import write_atomic
+from calgraph.estimation.files import read_bytes, write_atomic
 from calgraph.estimation.geometry import matrices_from_quat_xyzw, quat_xyzw_from_matrices
 from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information, smallest_eigenvalues, validate
 from calgraph.estimation.robust import KERNELS
@@ -143,10 +143,9 @@ def _matrix_to_rpy(R: FloatArray) -> FloatArray:
 
 
 def _split_lines(path: Path) -> list[str]:
+    raw = read_bytes(path, max_bytes=None)  # InputError for a missing file, a directory, a bad name, ...
     try:
-        text = path.read_text(encoding="utf-8", errors="strict")
-    except FileNotFoundError:
-        raise InputError("file not found", path=path) from None
+        text = raw.decode("utf-8", errors="strict")
     except UnicodeDecodeError as exc:
         raise InputError(f"not a text file ({exc.reason} at byte {exc.start})", path=path) from None
     return text.splitlines()
@@ -235,6 +234,16 @@ def _ints(path: Path, fields: NDArray[np.str_], idx: list[int], tag: str) -> NDA
         raise
 
 
+def _check_ids(ids: NDArray[np.int64], idx: list[int], path: Path, tag: str) -> None:
+    """Vertex ids (k, m) of the lines ``idx`` must be non-negative (gtsam keys are unsigned)."""
+    bad = (ids < 0).any(axis=1)
+    if bad.any():
+        r = int(np.argmax(bad))
+        raise InputError(
+            f"{tag} vertex id {int(ids[r].min())} is negative; expected an integer >= 0", path=path, line=idx[r] + 1
+        )
+
+
 def _check_quaternions(q: FloatArray, idx: list[int], path: Path, tag: str) -> None:
     n = np.linalg.norm(q, axis=1)
     bad = np.abs(n - 1.0) > 1e-3
@@ -317,6 +326,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
         nfields = tags[tag][1]
         if tag.startswith("VERTEX"):
             ids2, vals = _fast_block(p, lines, idx, tag, nfields, 1)
+            _check_ids(ids2, idx, p, tag)
             ids = ids2[:, 0]
             if tag == "VERTEX3":
                 R = _rpy_to_matrix(vals[:, 3:6])
@@ -332,6 +342,7 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
                 g.poses[vid] = vals[r]
         else:
             ij, vals = _fast_block(p, lines, idx, tag, nfields, 2)
+            _check_ids(ij, idx, p, tag)
             if tag == "EDGE_SE2":
                 meas, info = vals[:, :3], _symmetric_from_upper(vals[:, 3:], 3, _IU3)
             elif tag == "EDGE2":
@@ -376,9 +387,12 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
             raise InputError("FIX expects at least one vertex id", path=p, line=k + 1)
         for t in toks:
             try:
-                g.fixed.add(int(t))
+                vid = int(t)
             except ValueError:
                 raise InputError(f"FIX id is not an integer: {t!r}", path=p, line=k + 1) from None
+            if vid < 0:
+                raise InputError(f"FIX id {vid} is negative; expected an integer >= 0", path=p, line=k + 1)
+            g.fixed.add(vid)
     validate(g, check_connected=check_connected, path=p)
     return g
 

@@ -22,6 +22,7 @@ Library use (the end-to-end demo calls the same code)::
 
 from __future__ import annotations
 
+import errno
 import io
 import os
 import time
@@ -51,6 +52,10 @@ NPZ_KEYS = ("frames", "T_world_cam", "K", "theta", "phi", "range_m")
 MODELS = ("pinhole", "spherical")
 
 
+#: the first bytes of a ``.npy`` file (an array saved with ``numpy.save``, not an archive)
+_NPY_MAGIC = b"\x93NUMPY"
+
+
 def load_npz(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read and validate a ``calgraph range`` input file.
 
@@ -60,15 +65,30 @@ def load_npz(path: str | os.PathLike[str]) -> dict[str, Any]:
     shape, too few frames, or non-finite values.
     """
     p = Path(path)
-    if p.is_dir():
-        raise InputError("is a directory; expected an .npz file", path=p)
-    if not p.is_file():
-        raise InputError("file not found", path=p)
     try:
-        with np.load(p, allow_pickle=False) as z:
-            data = {k: np.asarray(z[k]) for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise InputError(f"not a readable .npz file ({exc})", path=p) from None
+        f = open(p, "rb")  # noqa: SIM115 - closed below, after np.load
+    except FileNotFoundError:
+        raise InputError("file not found", path=p) from None
+    except IsADirectoryError:
+        raise InputError("is a directory; expected an .npz file", path=p) from None
+    except OSError as exc:
+        reason = "file name too long" if exc.errno == errno.ENAMETOOLONG else (exc.strerror or str(exc))
+        raise InputError(f"cannot read the file: {reason}", path=p) from None
+    with f:
+        head = f.read(len(_NPY_MAGIC))
+        f.seek(0)
+        if not head:
+            raise InputError("empty file; expected an .npz archive (numpy.savez)", path=p)
+        if head == _NPY_MAGIC:
+            raise InputError("a single .npy array; expected an .npz archive of named arrays (numpy.savez)", path=p)
+        if not zipfile.is_zipfile(f):
+            raise InputError("not an .npz file (not a zip archive); expected numpy.savez output", path=p)
+        f.seek(0)
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                data = {k: np.asarray(z[k]) for k in z.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise InputError(f"not a readable .npz file ({exc})", path=p) from None
     check_keys(data, NPZ_KEYS, path=p)
     for key in ("frames", "T_world_cam"):
         if key not in data:

@@ -287,6 +287,11 @@ GOOD2 = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\
         ("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 x 0 1 0 0 1 0 1\n", 3, "not a number"),
         ("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 1 1 1 0 0 1 0 0 1 0 1\n", 3, "to itself"),
         ("VERTEX_SE3:QUAT 0 0 0 0 0 0 0 2\nVERTEX_SE3:QUAT 1 0 0 0 0 0 0 1\n", 1, "quaternion"),
+        # negative ids (gtsam keys are unsigned: they used to reach it as a TypeError)
+        ("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 -5 1 0 0\nEDGE_SE2 0 -5 1 0 0 1 0 0 1 0 1\n", 2, "vertex id -5 is negative"),
+        ("VERTEX_SE3:QUAT -1 0 0 0 0 0 0 1\n", 1, "VERTEX_SE3:QUAT vertex id -1 is negative"),
+        (GOOD2.replace("VERTEX_SE2 1 1 0 0\n", "") + "EDGE_SE2 -1 0 1 0 0 1 0 0 1 0 1\n", 3, "EDGE_SE2 vertex id -1"),
+        (GOOD2 + "FIX -3\n", 4, "FIX id -3 is negative"),
     ],
 )
 def test_bad_lines_are_named(tmp_path, text, line, words):
@@ -296,6 +301,20 @@ def test_bad_lines_are_named(tmp_path, text, line, words):
         read_g2o(p)
     assert exc.value.path == str(p) and exc.value.line == line
     assert words in str(exc.value)
+
+
+def test_unreadable_files_are_named_input_errors(tmp_path):
+    (tmp_path / "adir.g2o").mkdir()
+    with pytest.raises(InputError, match="is a directory") as exc:
+        read_g2o(tmp_path / "adir.g2o")
+    assert exc.value.path == str(tmp_path / "adir.g2o")
+    with pytest.raises(InputError, match="file name too long"):
+        read_g2o(tmp_path / ("x" * 300 + ".g2o"))
+    with pytest.raises(InputError, match="file not found"):
+        read_g2o(tmp_path / "nope.g2o")
+    (tmp_path / "bin.g2o").write_bytes(GOOD2.encode() + b"\xff\xfe\x00")
+    with pytest.raises(InputError, match=r"not a text file \(invalid start byte at byte 69\)"):
+        read_g2o(tmp_path / "bin.g2o")
 
 
 def test_disconnected_graph_names_its_components(tmp_path):

@@ -90,3 +90,31 @@ def test_missing_file_and_wrong_kind_of_dataset(cli, tmp_path):
     assert r.code == 2 and "adir.npz: is a directory" in r.json["error"]
     r = cli("range", "--dataset", "w100", "--json")
     assert r.code == 2 and "not a range" in r.json["error"]
+
+
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        (b"", "empty.npz: empty file; expected an .npz archive"),
+        (b"\x93NUMPY\x01\x00v\x00{'descr': '<f8', ", "a single .npy array; expected an .npz archive"),
+        (b"not a zip at all", "not an .npz file (not a zip archive)"),
+        (b"PK\x03\x04 truncated zip", "not an .npz file (not a zip archive)"),
+    ],
+    ids=["empty", "npy", "text", "truncated-zip"],
+)
+def test_files_that_are_not_npz_archives_are_named_input_errors(cli, tmp_path, content, words):
+    # these raised EOFError / TypeError / a pickle message before
+    (tmp_path / "empty.npz").write_bytes(content)
+    r = cli("range", "--input", "empty.npz", "--json")
+    assert r.code == 2, r.stderr
+    assert r.json["error"].startswith("empty.npz: ") and words.removeprefix("empty.npz: ") in r.json["error"]
+    assert "Traceback" not in r.stderr
+
+
+def test_a_real_npy_file_and_a_too_long_name(cli, tmp_path):
+    np.save(tmp_path / "plain.npy", np.zeros(3))
+    (tmp_path / "plain.npy").rename(tmp_path / "plain.npz")
+    r = cli("range", "--input", "plain.npz", "--json")
+    assert r.code == 2 and "a single .npy array" in r.json["error"]
+    r = cli("range", "--input", "x" * 300 + ".npz", "--json")
+    assert r.code == 2 and "file name too long" in r.json["error"]
