@@ -17,7 +17,9 @@ Common options: ``--seed`` (not on jobs with ``SEEDED = False``), ``--out``, ``-
 (with ``--bind``, ``--web-port``, ``--grpc-port``), ``--json``, ``--quiet``. Streams: the result
 (text, or one JSON object with ``--json``) on stdout; progress, messages and errors on stderr
 (``--quiet`` keeps only errors there).
-Exit codes: 0 success, 2 bad input, 3 degenerate or unobservable problem, 4 solver failure.
+Exit codes: 0 success, 2 bad input or usage, 3 degenerate or unobservable problem, 4 solver failure,
+130 Ctrl-C, 143 SIGTERM, 1 internal error (a bug; with its traceback). On every failure: one line on
+stderr and, with ``--json``, one object ``{"command", "error", "exit_code"}`` on stdout (see :func:`main`).
 """
 
 from __future__ import annotations
@@ -222,14 +224,14 @@ class _Report:
 def _sigterm_as_interrupt() -> Iterator[None]:
     """Within the block, SIGTERM raises :class:`_Terminated` (a ``KeyboardInterrupt``): a clean stop like Ctrl-C.
 
-    Only in the main thread, and only where SIGTERM has its default action (an ignored SIGTERM stays
-    ignored). A second SIGTERM during the clean-up is ignored; the previous handler is restored after.
+    Only in the main thread; an ignored SIGTERM stays ignored, and a handler installed outside Python is
+    left alone. A second SIGTERM during the clean-up is ignored; the previous handler is restored after.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = signal.getsignal(signal.SIGTERM)
-    if previous is not signal.SIG_DFL:
+    if previous is None or previous is signal.SIG_IGN:
         yield
         return
 

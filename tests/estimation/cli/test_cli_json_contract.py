@@ -143,12 +143,35 @@ def test_sigterm_in_process_exits_143_and_restores_the_handler(cli, tmp_path, mo
         time.sleep(5)  # the handler interrupts this
         raise AssertionError("SIGTERM was not delivered")
 
-    before = signal.getsignal(signal.SIGTERM)
+    def outer(signum: int, frame: Any) -> None:  # the embedding program's handler: replaced during the run
+        raise AssertionError("the CLI's SIGTERM handler was not in place")
+
     monkeypatch.setattr(range_cli, "run", run)
-    r = cli("range", *(["--json"] if as_json else []))
+    previous = signal.signal(signal.SIGTERM, outer)
+    try:
+        r = cli("range", *(["--json"] if as_json else []))
+        assert signal.getsignal(signal.SIGTERM) is outer
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     _check(r, code=143, command="range", says="terminated (SIGTERM)", as_json=as_json)
     assert not list(tmp_path.glob("range.rrd*"))
-    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_an_ignored_sigterm_stays_ignored(cli, monkeypatch):
+    seen: list[int] = []
+
+    def run(args: Any, ctx: Any) -> dict[str, Any]:
+        seen.append(1)
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+        return {}
+
+    monkeypatch.setattr(range_cli, "run", run)
+    previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        r = cli("range", "--json")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert r.code == 0 and seen == [1], r.stderr
 
 
 def test_a_failure_after_the_result_prints_no_second_object(cli, monkeypatch):
