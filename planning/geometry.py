@@ -49,6 +49,19 @@ vertices lie on the buffer circle; a chord of angle ``theta = pi / (2 *
 quad_segs)`` comes within ``r' cos(theta / 2)`` of the corner, so the buffer
 distance is enlarged to ``r' = r / cos(theta / 2)``: the polygon then contains
 the true disc-swept region (conservative).
+
+Outer boundary
+--------------
+An optional outer boundary polygon (a room's walls; free space inside it) is
+modelled as one more obstacle, its *wall*: a frame box around the boundary and
+every obstacle, minus the boundary polygon (:func:`boundary_wall`). The wall is
+a polygon whose hole is the room, so its hole ring is oriented with the
+material (outside the room) to the left, inflating it by the robot radius
+shrinks the room by the same radius (conservatively, as for the obstacles),
+obstacles touching the wall merge with it, and the room's reflex
+(inward-pointing) vertices are convex corners of the wall: exactly the
+vertices a shortest path bends at. The frame box's own corners are never
+reachable from inside and are not planning nodes (:func:`frame_vertices`).
 """
 
 from __future__ import annotations
@@ -68,6 +81,9 @@ from calgraph.estimation.errors import InputError
 
 __all__ = [
     "ANGLE_TOL",
+    "boundary_wall",
+    "coincident",
+    "frame_vertices",
     "as_polygon",
     "as_polygons",
     "inflate",
@@ -176,6 +192,45 @@ def inflate(
     merged = shapely.unary_union(polys) if polys else Polygon()
     geoms = list(merged.geoms) if isinstance(merged, MultiPolygon) else ([merged] if not merged.is_empty else [])
     return [orient(g, sign=1.0) for g in geoms]
+
+
+def boundary_wall(boundary: Polygon, obstacles: Iterable[Polygon] = (), radius_m: float = 0.0) -> Polygon:
+    """The material outside ``boundary``: a frame box around it and ``obstacles``, minus ``boundary``.
+
+    The box is padded by a quarter of the extent plus ``radius_m`` so that
+    every obstacle lies strictly inside it and its inflation stays clear of
+    the room. A boundary with holes contributes them as islands of the wall.
+    Not inflated (pass it to :func:`inflate` with the obstacles).
+    """
+    geoms = [boundary, *obstacles]
+    lo = np.min([g.bounds[:2] for g in geoms], axis=0)
+    hi = np.max([g.bounds[2:] for g in geoms], axis=0)
+    pad = 0.25 * float(np.max(hi - lo)) + radius_m + 1e-9
+    frame = shapely.box(lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
+    wall = frame.difference(boundary)
+    if not isinstance(wall, Polygon):  # pragma: no cover - a box minus a simple polygon inside it is one polygon
+        raise InputError("the boundary could not be turned into a wall polygon", field="boundary")
+    return orient(wall, sign=1.0)
+
+
+def frame_vertices(V: FloatArray, boundary: Polygon | None, radius_m: float = 0.0) -> NDArray[np.bool_]:
+    """(N,) True for the vertices of ``V`` (N, 2) on the wall's frame box (see :func:`boundary_wall`).
+
+    They are farther than ``radius_m`` plus half the frame's padding from the
+    boundary, where no vertex of the room or of an obstacle inside it can be.
+    All False without a boundary.
+    """
+    if boundary is None or len(V) == 0:
+        return np.zeros(len(V), dtype=bool)
+    lo, hi = np.asarray(boundary.bounds[:2]), np.asarray(boundary.bounds[2:])
+    far = 0.1 * float(np.max(hi - lo)) + radius_m
+    return np.asarray(shapely.distance(boundary, shapely.points(V)) > far)
+
+
+def coincident(V: FloatArray, p: ArrayLike, tol: float) -> NDArray[np.bool_]:
+    """(N,) True where the points ``V`` (N, 2) lie within ``tol`` metres of ``p`` (2,): one place for the planners."""
+    q = np.asarray(p, dtype=float)
+    return np.asarray(np.hypot(V[:, 0] - q[0], V[:, 1] - q[1]) <= tol) if len(V) else np.zeros(0, dtype=bool)
 
 
 def rings_of(polygons: Iterable[Polygon]) -> list[FloatArray]:
@@ -399,7 +454,10 @@ class ObstacleMap:
     - ``V`` (N, 2) vertices, ``nxt``/``prv`` (N,) indices of ring neighbours,
       ``ring`` (N,) ring id;
     - ``convex`` (N,) True where the obstacle corner is convex (the free-space
-      angle exceeds 180 degrees): the only vertices a shortest path bends at.
+      angle exceeds 180 degrees): the only vertices a shortest path bends at;
+    - ``frame`` (N,) True for the corners of a boundary wall's frame box
+      (:func:`boundary_wall`), which are no planning nodes (all False without
+      a boundary); ``boundary`` the (not inflated) boundary polygon or None.
     """
 
     polygons: list[Polygon]
@@ -414,10 +472,24 @@ class ObstacleMap:
     poly_edges: NDArray[np.intp] = field(repr=False, default_factory=lambda: np.zeros(0, dtype=np.intp))
     poly_edge_ptr: NDArray[np.intp] = field(repr=False, default_factory=lambda: np.zeros(1, dtype=np.intp))
     n_tests: int = 0
+    frame: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    boundary: Polygon | None = None
 
     @classmethod
-    def from_polygons(cls, polygons: Iterable[Polygon], tol: float | None = None) -> ObstacleMap:
-        """Index oriented polygons (call :func:`inflate` first to merge overlapping ones)."""
+    def from_polygons(
+        cls,
+        polygons: Iterable[Polygon],
+        tol: float | None = None,
+        *,
+        boundary: Polygon | None = None,
+        radius_m: float = 0.0,
+    ) -> ObstacleMap:
+        """Index oriented polygons (call :func:`inflate` first to merge overlapping ones).
+
+        With an outer ``boundary`` the polygons include its inflated wall
+        (:func:`boundary_wall`, grown by ``radius_m``); its frame corners are
+        flagged in ``frame``.
+        """
         polys = [orient(p, sign=1.0) for p in polygons]
         rings, ring_poly = [], []
         for k, p in enumerate(polys):
@@ -447,11 +519,32 @@ class ObstacleMap:
             union,
             poly_edges,
             poly_edge_ptr,
+            frame=frame_vertices(V, boundary, radius_m),
+            boundary=boundary,
         )
 
     @property
     def n_vertices(self) -> int:
         return len(self.V)
+
+    @property
+    def nodes(self) -> NDArray[np.intp]:
+        """Indices of the vertices the planners may use as nodes (all but the frame corners)."""
+        return np.flatnonzero(~self.frame) if len(self.frame) == len(self.V) else np.arange(len(self.V))
+
+    def wall(self) -> Polygon | None:
+        """The inflated boundary wall (the polygon holding the frame corners), or None without a boundary."""
+        if not self.frame.any():
+            return None
+        corner = shapely.points(*self.V[int(np.argmax(self.frame))])
+        return next((p for p in self.polygons if p.covers(corner)), None)
+
+    def outside_boundary(self, point: ArrayLike) -> bool:
+        """True when ``point`` (2,) lies outside the (not inflated) boundary polygon by more than ``tol``."""
+        if self.boundary is None:
+            return False
+        x, y = np.asarray(point, dtype=float)
+        return bool(self.boundary.distance(shapely.points(x, y)) > self.tol)
 
     def inside(self, point: ArrayLike) -> bool:
         """True when ``point`` (2,) lies in the interior of an obstacle (its boundary counts as free)."""

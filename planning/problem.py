@@ -2,7 +2,14 @@
 
 Static problem (metres, world frame)::
 
-    {"obstacles": [[[x, y], ...], ...], "start": [x, y], "goal": [x, y], "robot_radius": r}
+    {"obstacles": [[[x, y], ...], ...], "start": [x, y], "goal": [x, y], "robot_radius": r,
+     "boundary": [[x, y], ...]}
+
+``"boundary"`` (optional, static and moving problems): the outer boundary polygon, a simple
+polygon's vertices in either orientation (a room's walls; the free space is inside it, the
+obstacles are its holes, as in extremitypathfinder's environments). It is shrunk by the robot
+radius as the obstacles are grown; start and goal must lie inside it (an error names the field),
+and paths stay inside it. Obstacles may cross it or lie outside it (that part is wall anyway).
 
 Moving problem: each obstacle is an object ``{"vertices": [[x, y], ...], "velocity": [vx, vy]}``
 (vertices at time 0, constant velocity in m/s) or ``{"vertices": ..., "waypoints": [[t, dx, dy], ...]}``
@@ -29,7 +36,7 @@ from shapely.geometry import Polygon
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import check_keys, load_json
-from calgraph.planning.geometry import ObstacleMap, as_polygon, as_polygons, inflate
+from calgraph.planning.geometry import ObstacleMap, as_polygon, as_polygons, boundary_wall, inflate, strictly_inside
 
 __all__ = [
     "StaticProblem",
@@ -44,7 +51,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: the keys of each level of the format, in the documented order
-_STATIC_KEYS = ("obstacles", "start", "goal", "robot_radius", "name", "description")
+_STATIC_KEYS = ("obstacles", "start", "goal", "robot_radius", "boundary", "name", "description")
 _MOVING_KEYS = (*_STATIC_KEYS, "speed", "speeds", "allow_wait")
 _OBSTACLE_KEYS = ("vertices", "velocity", "waypoints")
 
@@ -76,7 +83,8 @@ class StaticProblem:
     """Shortest path for a disc robot among static polygons.
 
     ``obstacles`` are validated, oriented polygons (not yet inflated),
-    ``start``/``goal`` (2,) metres, ``robot_radius_m`` >= 0.
+    ``start``/``goal`` (2,) metres, ``robot_radius_m`` >= 0, ``boundary`` the
+    optional outer boundary polygon (free space inside it; not yet shrunk).
     """
 
     obstacles: list[Polygon]
@@ -84,18 +92,26 @@ class StaticProblem:
     goal: FloatArray
     robot_radius_m: float = 0.0
     source: str = ""
+    boundary: Polygon | None = None
 
     @classmethod
     def make(
-        cls, obstacles: Any, start: ArrayLike, goal: ArrayLike, robot_radius_m: float = 0.0, source: str = ""
+        cls,
+        obstacles: Any,
+        start: ArrayLike,
+        goal: ArrayLike,
+        robot_radius_m: float = 0.0,
+        source: str = "",
+        boundary: Any = None,
     ) -> StaticProblem:
-        """From shapely geometries or vertex lists (validated)."""
+        """From shapely geometries or vertex lists (validated); ``boundary`` a shapely Polygon or vertex list."""
         return cls(
             as_polygons(obstacles),
             _point(start, "start", None),
             _point(goal, "goal", None),
             _positive(robot_radius_m, "robot_radius", None, allow_zero=True),
             source,
+            None if boundary is None else as_polygon(boundary, field="boundary"),
         )
 
 
@@ -164,7 +180,10 @@ class MovingObstacle:
 
 @dataclass
 class MovingProblem:
-    """Earliest arrival for a disc robot among translating polygons (times in s, speeds in m/s)."""
+    """Earliest arrival for a disc robot among translating polygons (times in s, speeds in m/s).
+
+    ``boundary``: the optional static outer boundary polygon (free space inside it).
+    """
 
     obstacles: list[MovingObstacle]
     start: FloatArray
@@ -173,6 +192,7 @@ class MovingProblem:
     allow_wait: bool = True
     robot_radius_m: float = 0.0
     source: str = ""
+    boundary: Polygon | None = None
 
     @property
     def speed(self) -> float:
@@ -244,9 +264,10 @@ def problem_from_dict(d: Any, *, path: str | None = None, source: str = "") -> S
     goal = _point(d["goal"], "goal", path)
     radius = _positive(d.get("robot_radius", 0.0), "robot_radius", path, allow_zero=True)
     src = source or (str(path) if path else "")
+    boundary = None if d.get("boundary") is None else as_polygon(d["boundary"], field="boundary", path=path)
     if not moving:
         polys = [as_polygon(o, field=f"obstacles[{i}]", path=path) for i, o in enumerate(obstacles)]
-        return StaticProblem(polys, start, goal, radius, src)
+        return StaticProblem(polys, start, goal, radius, src, boundary)
     movers = []
     for i, o in enumerate(obstacles):
         f = f"obstacles[{i}]"
@@ -278,7 +299,7 @@ def problem_from_dict(d: Any, *, path: str | None = None, source: str = "") -> S
     wait = d.get("allow_wait", True)
     if not isinstance(wait, bool):
         raise InputError(f"expected true or false, got {wait!r}", path=path, field="allow_wait")
-    return MovingProblem(movers, start, goal, speeds, wait, radius, src)
+    return MovingProblem(movers, start, goal, speeds, wait, radius, src, boundary)
 
 
 def load_problem(path: str | Path) -> StaticProblem | MovingProblem:
@@ -295,12 +316,35 @@ def load_problem(path: str | Path) -> StaticProblem | MovingProblem:
 def obstacle_map(problem: StaticProblem, *, join: str = "mitre", quad_segs: int = 8) -> ObstacleMap:
     """Inflate the problem's obstacles by the robot radius, merge, index; check start and goal are free.
 
-    Raises :class:`InputError` (field ``start`` or ``goal``) when either lies in
-    the interior of an inflated obstacle.
+    With a boundary, its wall (:func:`~calgraph.planning.geometry.boundary_wall`) is inflated
+    and merged with the obstacles. Raises :class:`InputError` (field ``start`` or ``goal``)
+    when either lies outside the boundary or in the interior of an inflated obstacle or wall.
     """
-    omap = ObstacleMap.from_polygons(inflate(problem.obstacles, problem.robot_radius_m, join=join, quad_segs=quad_segs))
+    polys = list(problem.obstacles)
+    r = problem.robot_radius_m
+    if problem.boundary is not None:
+        polys.append(boundary_wall(problem.boundary, problem.obstacles, r))
+    omap = ObstacleMap.from_polygons(
+        inflate(polys, r, join=join, quad_segs=quad_segs), boundary=problem.boundary, radius_m=r
+    )
+    check_endpoints(omap, problem)
+    return omap
+
+
+def check_endpoints(omap: ObstacleMap, problem: StaticProblem | MovingProblem) -> None:
+    """Raise :class:`InputError` (field ``start``/``goal``) for an endpoint outside the boundary or inside
+    an obstacle of ``omap`` (the static, inflated map; for a moving problem only its boundary wall)."""
     for name, pt in (("start", problem.start), ("goal", problem.goal)):
+        if omap.outside_boundary(pt):
+            raise InputError(
+                f"{pt.tolist()} lies outside the boundary polygon (free space is inside it)",
+                path=problem.source or None,
+                field=name,
+            )
         if omap.inside(pt):
+            wall = omap.wall()
+            if wall is not None and strictly_inside(wall, float(pt[0]), float(pt[1]), omap.tol):
+                what = f"within the robot radius {problem.robot_radius_m} m of the boundary"
+                raise InputError(f"{pt.tolist()} lies {what}", path=problem.source or None, field=name)
             grown = f" (grown by the robot radius {problem.robot_radius_m} m)" if problem.robot_radius_m else ""
             raise InputError(f"{pt.tolist()} lies inside an obstacle{grown}", path=problem.source or None, field=name)
-    return omap

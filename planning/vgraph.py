@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calgraph.planning.geometry import ObstacleMap
+from calgraph.planning.geometry import ObstacleMap, coincident
 from calgraph.planning.problem import PlanResult
 from calgraph.planning.search import graph_search
 
@@ -41,9 +41,17 @@ class VisibilityGraph:
 
     @classmethod
     def build(cls, omap: ObstacleMap, chunk: int = 20000) -> VisibilityGraph:
-        """Test every vertex pair once (i < j)."""
+        """Test every pair of node vertices once (i < j); a boundary's frame corners are no nodes.
+
+        Two vertices at one place (rings touching at a vertex) get no (zero-length) edge: paths
+        never repeat a point.
+        """
         N = omap.n_vertices
-        iu, ju = np.triu_indices(N, k=1)
+        nodes = omap.nodes
+        a, b = np.triu_indices(len(nodes), k=1)
+        iu, ju = nodes[a], nodes[b]
+        apart = np.hypot(*(omap.V[iu] - omap.V[ju]).T) > omap.tol
+        iu, ju = iu[apart], ju[apart]
         before = omap.n_tests
         keep = np.zeros(len(iu), dtype=bool)
         for s in range(0, len(iu), chunk):
@@ -63,17 +71,27 @@ class VisibilityGraph:
         return len(self.indices) // 2
 
     def plan(self, start: ArrayLike, goal: ArrayLike, *, astar: bool = False) -> PlanResult:
-        """Shortest path from ``start`` to ``goal`` (2,): Dijkstra, or A* with the Euclidean heuristic."""
+        """Shortest path from ``start`` to ``goal`` (2,): Dijkstra, or A* with the Euclidean heuristic.
+
+        The start and goal nodes stand for the vertices at their places (no zero-length edge,
+        no repeated point); a start on the goal gives the one-point path.
+        """
         omap = self.omap
         s = np.asarray(start, dtype=float)
         g = np.asarray(goal, dtype=float)
+        name = "astar" if astar else "vgraph"
+        if np.hypot(*(g - s)) <= omap.tol:
+            return PlanResult(True, name, s[None].copy(), 0.0, 0, 0)
         before = omap.n_tests
         N = omap.n_vertices
         pts = np.vstack([omap.V, s[None], g[None]])
-        vis_s = np.flatnonzero(omap.visible(s, pts[np.r_[0:N, N + 1]]))
-        vis_g = np.flatnonzero(omap.visible(g, omap.V))
+        nodes = omap.nodes
+        nodes = nodes[~(coincident(omap.V[nodes], s, omap.tol) | coincident(omap.V[nodes], g, omap.tol))]
+        targets = np.r_[nodes, N + 1]
+        vis_s = targets[omap.visible(s, pts[targets])]
+        vis_g = nodes[omap.visible(g, omap.V[nodes])]
         # start sees vertices (and maybe the goal); the goal is seen by vertices
-        s_nbr = np.where(vis_s == N, N + 1, vis_s)
+        s_nbr = vis_s
         extra: dict[int, list[tuple[int, float]]] = {N: [(int(k), float(np.hypot(*(pts[k] - s)))) for k in s_nbr]}
         goal_from = {int(k): float(np.hypot(*(pts[k] - g))) for k in vis_g}
         tests = omap.n_tests - before
@@ -90,6 +108,6 @@ class VisibilityGraph:
             return idx, w
 
         res = graph_search(pts, N, N + 1, neighbours, astar=astar)
-        res.algorithm = "astar" if astar else "vgraph"
+        res.algorithm = name
         res.visibility_tests = tests
         return res

@@ -67,7 +67,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calgraph.planning.geometry import ObstacleMap
+from calgraph.planning.geometry import ObstacleMap, coincident
 from calgraph.planning.problem import PlanResult, StaticProblem
 from calgraph.planning.search import best_first_search, explored_segments, trace_path
 
@@ -117,7 +117,7 @@ class VStarPlanner:
     def __post_init__(self) -> None:
         om = self.omap
         if self.bend_rule == "reflex":
-            keep = om.convex
+            keep = om.convex.copy()
         elif self.bend_rule == "obtuse_literal":
             e = om.V[om.nxt] - om.V
             g = om.V[om.prv] - om.V
@@ -127,11 +127,16 @@ class VStarPlanner:
             raise ValueError(f"unknown bend_rule {self.bend_rule!r}")
         if self.candidate_rule not in ("tangent", "angular_extremes"):
             raise ValueError(f"unknown candidate_rule {self.candidate_rule!r}")
+        if len(om.frame) == len(keep):
+            keep &= ~om.frame  # a boundary wall's frame corners are unreachable from inside
         self._bend = np.flatnonzero(keep)
 
     def _candidates(self, p: FloatArray, u: int | None) -> NDArray[np.intp]:
         om = self.omap
-        cand = self._bend if u is None else self._bend[self._bend != u]
+        # no zero-length edge: a vertex at the node's own place (``u`` itself, a vertex of
+        # another ring touching it there, or the vertex the start lies on) is no successor
+        V = om.V[self._bend]
+        cand = self._bend[np.hypot(V[:, 0] - p[0], V[:, 1] - p[1]) > om.tol]
         if self.candidate_rule == "tangent":
             cand = cand[om.tangent(p, cand)]
         else:
@@ -191,7 +196,13 @@ class VStarPlanner:
         return cand, w
 
     def plan(self, start: ArrayLike, goal: ArrayLike) -> PlanResult:
-        """Shortest path among the map's obstacles from ``start`` to ``goal`` (2,) metres."""
+        """Shortest path among the map's obstacles from ``start`` to ``goal`` (2,) metres.
+
+        The path has no repeated points: a start on the goal gives the one-point path.
+        """
+        s = np.asarray(start, dtype=float)
+        if np.hypot(*(np.asarray(goal, dtype=float) - s)) <= self.omap.tol:
+            return PlanResult(True, "vstar", s[None].copy(), 0.0, 0, 0)
         return self._plan_lazy(start, goal) if self.lazy else self._plan_eager(start, goal)
 
     def _edges_free(self, pairs: list[tuple[int, int]], pts: FloatArray, N: int) -> list[bool]:
@@ -226,7 +237,12 @@ class VStarPlanner:
         hval = np.hypot(*(pts - pts[N + 1]).T)
         gval = np.full(N + 2, np.inf)
         parent = np.full(N + 2, -1, dtype=np.intp)
+        # The start and goal nodes stand for the vertices at their places: closing those
+        # vertices keeps every path free of repeated points (a start or goal on an obstacle
+        # vertex is common) and loses nothing, since the start node may leave towards anything
+        # the vertex may, and the goal node is reachable from wherever the vertex is.
         closed = np.zeros(N + 2, dtype=bool)
+        closed[:N] = coincident(self.omap.V, pts[N], self.omap.tol) | coincident(self.omap.V, pts[N + 1], self.omap.tol)
         return pts, hval, gval, parent, closed
 
     def _plan_lazy(self, start: ArrayLike, goal: ArrayLike) -> PlanResult:
@@ -348,5 +364,10 @@ def plan_static(problem: StaticProblem, *, algorithm: str = "vstar", join: str =
         from calgraph.estimation.errors import InputError
 
         raise InputError(f"unknown static algorithm {algorithm!r}; expected vstar, vgraph or astar", field="algorithm")
-    res.extra["obstacles_inflated"] = [np.asarray(p.exterior.coords)[:-1].tolist() for p in omap.polygons]
+    wall = omap.wall()
+    res.extra["obstacles_inflated"] = [
+        np.asarray(ring.coords)[:-1].tolist()
+        for p in omap.polygons
+        for ring in (list(p.interiors) if wall is not None and p is wall else [p.exterior])
+    ]  # the wall's rings are the shrunk boundary (its frame box is not drawn)
     return res

@@ -53,7 +53,7 @@ def _moving() -> dict[str, Any]:
             lambda d: d.update(robot_radius_m=0.3),
             "robot_radius_m",
             "unknown key 'robot_radius_m' (did you mean 'robot_radius'?); accepted at the top level: obstacles, "
-            "start, goal, robot_radius, name, description, speed, speeds, allow_wait",
+            "start, goal, robot_radius, boundary, name, description, speed, speeds, allow_wait",
         ),
     ],
 )
