@@ -11,11 +11,12 @@ from functools import partial
 from typing import Any
 
 import numpy as np
+from shapely import unary_union
 from shapely.geometry import Point, Polygon
 
 from calgraph.datasets.registry import DatasetInfo, register
 
-__all__ = ["random_polygon", "random_map", "random_queries", "random_moving_scene"]
+__all__ = ["random_polygon", "random_map", "random_queries", "random_room", "random_moving_scene"]
 
 
 def random_polygon(
@@ -99,6 +100,60 @@ def random_queries(
         if np.hypot(*(a - b)) >= min_separation * diag:
             out.append((a.round(6).tolist(), b.round(6).tolist()))
     return out
+
+
+def random_room(
+    n_holes: int = 5,
+    seed: int = 0,
+    *,
+    extent_m: float = 20.0,
+    n_boundary: int = 12,
+    robot_radius_m: float = 0.0,
+    gap_m: float = 0.3,
+) -> dict[str, Any]:
+    """A room: a star-shaped outer ``boundary`` (``n_boundary`` vertices, about half reflex) with
+    ``n_holes`` disjoint random polygons inside it, and one start/goal pair.
+
+    The boundary lies in the disc of radius ``extent_m / 2`` around ``(extent_m / 2, extent_m / 2)``;
+    holes keep ``gap_m`` from it and from each other; start and goal lie inside the boundary,
+    more than ``robot_radius_m + gap_m`` from it and from every hole.
+    """
+    rng = np.random.default_rng([seed, 6004])
+    c = np.full(2, extent_m / 2)
+    R = extent_m / 2
+    boundary = random_polygon(rng, c, R, convex=False, n_vertices=n_boundary)
+    room = Polygon(boundary)
+    placed: list[Polygon] = []
+    holes: list[list[list[float]]] = []
+    tries = 0
+    while len(holes) < n_holes and tries < 500 * max(n_holes, 1):
+        tries += 1
+        r = R * rng.uniform(0.08, 0.18)
+        centre = rng.uniform(c - R, c + R)
+        disc = Point(centre).buffer(r + gap_m)
+        if not room.contains(disc) or any(disc.intersects(p) for p in placed):
+            continue
+        verts = random_polygon(rng, centre, r, convex=bool(rng.uniform() < 0.5)).round(6)
+        placed.append(Polygon(verts))
+        holes.append(verts.tolist())
+    margin = robot_radius_m + gap_m
+    free = room.buffer(-margin).difference(unary_union([p.buffer(margin) for p in placed]))
+
+    def free_point() -> np.ndarray:
+        lo, hi = np.asarray(room.bounds[:2]), np.asarray(room.bounds[2:])
+        while True:
+            q = rng.uniform(lo, hi).round(6)
+            if free.contains(Point(q)):
+                return q
+
+    start, goal = free_point(), free_point()
+    return {
+        "boundary": boundary.round(6).tolist(),
+        "obstacles": holes,
+        "start": start.tolist(),
+        "goal": goal.tolist(),
+        "robot_radius": robot_radius_m,
+    }
 
 
 def random_moving_scene(

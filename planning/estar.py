@@ -71,9 +71,13 @@ from shapely.geometry import Polygon
 
 from calgraph.estimation.errors import InputError
 from calgraph.planning.geometry import (
+    ObstacleMap,
+    boundary_wall,
+    coincident,
     convex_corners,
     default_tol,
     edges_of_groups,
+    frame_vertices,
     inflate,
     ring_topology,
     rings_of,
@@ -81,7 +85,7 @@ from calgraph.planning.geometry import (
     strictly_inside,
     tangency,
 )
-from calgraph.planning.problem import MovingObstacle, MovingProblem, PlanResult
+from calgraph.planning.problem import MovingObstacle, MovingProblem, PlanResult, check_endpoints
 
 __all__ = ["first_meeting", "MovingScene", "plan_moving"]
 
@@ -314,8 +318,11 @@ def plan_moving(
     horizon_s
         Latest arrival considered (default 20 x straight-line time + 60 s).
 
-    Raises :class:`InputError` for a non-positive speed or a start inside an
-    obstacle at time 0 (or a goal inside a static obstacle).
+    Raises :class:`InputError` for a non-positive speed, a start or goal outside
+    ``problem.boundary`` (or within the robot radius of it), or a start inside an
+    obstacle at time 0 (or a goal inside a static obstacle). The boundary's wall
+    is a static obstacle. Paths have no two equal rows; a start on the goal gives
+    the one-row path.
     """
     speeds = np.array(sorted(set(problem.speeds)), dtype=float)
     if len(speeds) == 0 or not np.all(np.isfinite(speeds)) or np.any(speeds <= 0):
@@ -328,8 +335,21 @@ def plan_moving(
         polys = inflate([o.polygon], problem.robot_radius_m, join=join)
         poly: Polygon = polys[0]
         grown.append(MovingObstacle(poly, o.times, o.offsets, o.final_velocity))
+    if problem.boundary is not None:
+        # the boundary's wall is one more (static) obstacle, shrinking the room by the radius
+        r = problem.robot_radius_m
+        wall = boundary_wall(problem.boundary, [o.polygon for o in problem.obstacles], r)
+        wall_map = ObstacleMap.from_polygons(inflate([wall], r, join=join), boundary=problem.boundary, radius_m=r)
+        check_endpoints(wall_map, problem)
+        grown.extend(MovingObstacle.constant(p) for p in wall_map.polygons)
     scene = MovingScene.build(grown)
+    if problem.boundary is not None:  # the wall's frame corners are unreachable from inside: no candidates
+        on_wall = scene.obs >= len(problem.obstacles)
+        scene.convex &= ~(on_wall & frame_vertices(scene.V, problem.boundary, problem.robot_radius_m))
     src = problem.source or None
+    if np.hypot(*(problem.goal - problem.start)) <= scene.tol:  # already there: the one-row path
+        here = np.array([[*problem.start, 0.0]])
+        return PlanResult(True, "estar", here, 0.0, 0, 0, arrival_time=0.0, speeds=np.zeros(0))
     inside = scene.inside_at(problem.start, 0.0)
     if inside:
         raise InputError(f"start lies inside obstacle(s) {inside} at time 0", path=src, field="start")
@@ -402,6 +422,10 @@ def plan_moving(
             if len(vidx)
             else np.zeros((0, 2))
         )
+        # a vertex met on the goal is the goal (reached by the same leg): the goal node stands
+        # for it, so no path ends in a repeated point
+        away = ~coincident(X, goal, scene.tol)
+        vidx, tau, vsp, t_arr, X = vidx[away], tau[away], vsp[away], t_arr[away], X[away]
         dg = float(np.hypot(*(goal - w)))
         # goal at each speed, then waits (at free places only: a robot touching a moving
         # obstacle's vertex is pushed by it)

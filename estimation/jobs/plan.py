@@ -37,7 +37,9 @@ JOINS = ("mitre", "round")
 
 def _as_moving(problem: StaticProblem, speed: float) -> MovingProblem:
     obs = [MovingObstacle.constant(p) for p in problem.obstacles]
-    return MovingProblem(obs, problem.start, problem.goal, (speed,), True, problem.robot_radius_m, problem.source)
+    return MovingProblem(
+        obs, problem.start, problem.goal, (speed,), True, problem.robot_radius_m, problem.source, problem.boundary
+    )
 
 
 def solve(

@@ -376,8 +376,9 @@ def log_plan(
     """Write a plan into the shared state.
 
     Entities (2-D, metres): ``{prefix}/obstacles`` (closed strips; for moving
-    problems at time 0), ``{prefix}/obstacles_inflated`` (grown by the robot
-    radius, static problems with a radius), ``{prefix}/explored`` (segments
+    problems at time 0), ``{prefix}/boundary`` (the outer boundary polygon, when
+    given), ``{prefix}/obstacles_inflated`` (grown by the robot radius, with the
+    boundary shrunk by it; static problems with a radius), ``{prefix}/explored`` (segments
     the search found free), ``{prefix}/path``, ``{prefix}/start_goal``. For a
     moving problem with a path, ``{prefix}/scene/obstacles`` and
     ``{prefix}/scene/robot`` are animated on the ``time`` timeline over
@@ -391,6 +392,9 @@ def log_plan(
         rings = [_ring(p.exterior.coords)[:-1] for p in problem.obstacles]
     if rings:
         state.strips(f"{prefix}/obstacles", rings, closed=True, colors=_GREY)
+    if problem.boundary is not None:
+        walls = [_ring(r.coords)[:-1] for r in [problem.boundary.exterior, *problem.boundary.interiors]]
+        state.strips(f"{prefix}/boundary", walls, closed=True, colors=_GREY)
     inflated = result.extra.get("obstacles_inflated")
     if inflated and problem.robot_radius_m > 0:
         state.strips(f"{prefix}/obstacles_inflated", [_ring(r) for r in inflated], closed=True, colors=_LIGHT)
