@@ -12,16 +12,20 @@ Pure maths (no state, no Rerun). The one-call API::
 
     from calgraph.planning import StaticProblem, plan_static
     prob = StaticProblem.make(obstacles, start, goal, robot_radius_m=0.2)  # shapely or vertex lists
+    room = StaticProblem.make(holes, start, goal, 0.2, boundary=walls)  # free space inside ``walls``
     result = plan_static(prob, algorithm="vstar")      # or "vgraph" (Dijkstra), "astar"
     result.path, result.length, result.expanded, result.visibility_tests
 
     from calgraph.planning import MovingObstacle, MovingProblem, plan_moving
     obs = [MovingObstacle.constant(vertices, velocity=(0.3, 0.0)),
            MovingObstacle.from_waypoints(vertices, [[0, 0, 0], [10, 2, -1]])]
-    result = plan_moving(MovingProblem(obs, start, goal, speeds=(1.0,), allow_wait=True))
+    result = plan_moving(MovingProblem(obs, start, goal, speeds=(1.0,), allow_wait=True))  # boundary=Polygon(walls)
     result.path  # (K, 3) rows [x, y, t]; result.arrival_time, result.reason when not found
 
     from calgraph.planning import load_problem, problem_from_dict  # the JSON format (planning/problem.py)
+
+Paths never repeat a point (a start or goal on an obstacle vertex included; a start on the
+goal is the one-point path). An outer ``boundary`` (JSON ``"boundary"``) keeps paths inside it.
 
 For many queries on one map build the index once: ``omap = obstacle_map(prob)``,
 then ``VStarPlanner(omap).plan(start, goal)``. Recording: ``calgraph.estimation.state.layout.log_plan``.

@@ -339,7 +339,7 @@ def plan_moving(
         # the boundary's wall is one more (static) obstacle, shrinking the room by the radius
         r = problem.robot_radius_m
         wall = boundary_wall(problem.boundary, [o.polygon for o in problem.obstacles], r)
-        wall_map = ObstacleMap.from_polygons(inflate([wall], r, join=join), boundary=problem.boundary, radius_m=r)
+        wall_map = ObstacleMap.from_polygons(inflate(wall, r, join=join), boundary=problem.boundary, radius_m=r)
         check_endpoints(wall_map, problem)
         grown.extend(MovingObstacle.constant(p) for p in wall_map.polygons)
     scene = MovingScene.build(grown)

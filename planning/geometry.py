@@ -194,23 +194,22 @@ def inflate(
     return [orient(g, sign=1.0) for g in geoms]
 
 
-def boundary_wall(boundary: Polygon, obstacles: Iterable[Polygon] = (), radius_m: float = 0.0) -> Polygon:
+def boundary_wall(boundary: Polygon, obstacles: Iterable[Polygon] = (), radius_m: float = 0.0) -> list[Polygon]:
     """The material outside ``boundary``: a frame box around it and ``obstacles``, minus ``boundary``.
 
     The box is padded by a quarter of the extent plus ``radius_m`` so that
     every obstacle lies strictly inside it and its inflation stays clear of
-    the room. A boundary with holes contributes them as islands of the wall.
-    Not inflated (pass it to :func:`inflate` with the obstacles).
+    the room. Returns the wall (the frame with the room as its hole) first,
+    then one island per hole of ``boundary`` (a shapely Polygon with holes).
+    Not inflated (pass them to :func:`inflate` with the obstacles).
     """
     geoms = [boundary, *obstacles]
     lo = np.min([g.bounds[:2] for g in geoms], axis=0)
     hi = np.max([g.bounds[2:] for g in geoms], axis=0)
     pad = 0.25 * float(np.max(hi - lo)) + radius_m + 1e-9
     frame = shapely.box(lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
-    wall = frame.difference(boundary)
-    if not isinstance(wall, Polygon):  # pragma: no cover - a box minus a simple polygon inside it is one polygon
-        raise InputError("the boundary could not be turned into a wall polygon", field="boundary")
-    return orient(wall, sign=1.0)
+    walls = [frame.difference(Polygon(boundary.exterior)), *(Polygon(h) for h in boundary.interiors)]
+    return [orient(w, sign=1.0) for w in walls]
 
 
 def frame_vertices(V: FloatArray, boundary: Polygon | None, radius_m: float = 0.0) -> NDArray[np.bool_]:

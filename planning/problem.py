@@ -323,7 +323,7 @@ def obstacle_map(problem: StaticProblem, *, join: str = "mitre", quad_segs: int 
     polys = list(problem.obstacles)
     r = problem.robot_radius_m
     if problem.boundary is not None:
-        polys.append(boundary_wall(problem.boundary, problem.obstacles, r))
+        polys.extend(boundary_wall(problem.boundary, problem.obstacles, r))
     omap = ObstacleMap.from_polygons(
         inflate(polys, r, join=join, quad_segs=quad_segs), boundary=problem.boundary, radius_m=r
     )

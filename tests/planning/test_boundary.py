@@ -253,3 +253,19 @@ def test_room_example_on_the_command_line_and_in_the_recording(cli, tmp_path: Pa
         rows = read_entity_rows(rrd)
         assert any(k.strip("/") == "planning/boundary" for k in rows), sorted(rows)
     assert lengths == pytest.approx(dict.fromkeys(lengths, lengths["vgraph"]), rel=1e-9)
+
+
+def test_boundary_with_holes_in_the_api_is_a_room_with_those_holes() -> None:
+    # a shapely boundary with a hole plans like the simple boundary with the hole as an obstacle
+    hole = [[4, 4], [6, 4], [6, 6], [4, 6]]
+    outer = [[0, 0], [10, 0], [10, 10], [0, 10]]
+    a = StaticProblem.make([], [1, 1], [9, 9], 0.3, boundary=Polygon(outer, [hole]))
+    b = StaticProblem.make([hole], [1, 1], [9, 9], 0.3, boundary=outer)
+    free = _free_space({"boundary": outer, "obstacles": [hole]}, 0.3)
+    ref = _dense_shortest(free, [1, 1], [9, 9])
+    assert ref > math.hypot(8, 8) + 0.1
+    for algo in STATIC:
+        ra, rb = plan_static(a, algorithm=algo), plan_static(b, algorithm=algo)
+        assert ra.length == pytest.approx(ref, rel=1e-9) and rb.length == pytest.approx(ref, rel=1e-9)
+    e = plan_moving(_moving_of(a))
+    assert e.arrival_time == pytest.approx(ref, rel=1e-9)
