@@ -14,6 +14,7 @@ HELP = "optimise a pose graph (g2o/TORO) with gtsam: LM/GN/Dogleg/iSAM2, robust 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from calgraph.estimation.jobs.posegraph import DEFAULT_DATASET, FORMATS, OPTIMIZERS
     from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS
+    from calgraph.estimation.posegraph.metrics import ALIGNMENTS, DELTA_UNITS
 
     src = p.add_mutually_exclusive_group()
     src.add_argument("--input", metavar="FILE", help="g2o or TORO file")
@@ -42,7 +43,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--weights sesync (with --weights file it is an error)",
     )
     p.add_argument("--cross-check", action="store_true", help="re-solve in CasADi/IPOPT (small graphs) and compare")
-    p.add_argument("--ground-truth", metavar="FILE", help="ground-truth poses (g2o/TORO vertices or TUM) for ATE/RPE")
+    m = p.add_argument_group(
+        "trajectory metrics (as evo_ape / evo_rpe)",
+        "ATE after --align; RPE over --delta, scale-corrected with --align sim3 (evo's --correct_scale)",
+    )
+    m.add_argument(
+        "--ground-truth",
+        metavar="FILE",
+        help="ground-truth poses for ATE/RPE: g2o/TORO (matched by vertex id) or TUM (by line in vertex id order, "
+        "or by time with --stamps)",
+    )
+    m.add_argument(
+        "--stamps",
+        metavar="FILE",
+        help="the vertices' timestamps, one per vertex in increasing id order (a TUM file's first column, or one "
+        "number per line): pairs them with a TUM --ground-truth by nearest stamp, one to one",
+    )
+    m.add_argument(
+        "--t-max-diff", type=float, default=0.01, metavar="S", help="largest stamp difference paired (default 0.01 s)"
+    )
+    m.add_argument(
+        "--t-offset", type=float, default=0.0, metavar="S", help="seconds added to the vertices' stamps (default 0)"
+    )
+    m.add_argument(
+        "--align",
+        choices=ALIGNMENTS,
+        default="se3",
+        help="alignment before the ATE (default se3; evo_ape's default is none, add -a for se3, -as for sim3)",
+    )
+    m.add_argument("--delta", type=float, default=1, metavar="N", help="RPE pair distance (default 1)")
+    m.add_argument("--delta-unit", choices=DELTA_UNITS, default="frames", help="unit of --delta (default frames)")
+    m.add_argument(
+        "--all-pairs",
+        action="store_true",
+        help="RPE over every pair delta apart, not consecutive non-overlapping pairs (evo's default)",
+    )
     p.add_argument("--marginals", metavar="IDS", help="comma-separated vertex ids whose marginal covariance to report")
 
 
@@ -73,8 +108,15 @@ def format_human(result: dict[str, Any]) -> str:
         c = result["cross_check"]
         lines.append(f"  CasADi cost {c['casadi_cost']:.10g} (relative difference {c['relative_cost_difference']:.1e})")
     if "ate_rmse_m" in result:
+        m = result["metrics"]
+        r = m["rpe"]
+        pairs = m["association"]
         lines.append(
-            f"  ATE {result['ate_rmse_m']:.4g} m, "
-            f"RPE {result['rpe_rmse_m']:.4g} m / {result['rpe_rot_rmse_deg']:.3g} deg"
+            f"  {pairs['pairs']} poses paired by {pairs['by']}; ATE ({m['align']}"
+            + (f", scale {m['scale']:.6g}" if m["align"] == "sim3" else "")
+            + f") {result['ate_rmse_m']:.4g} m, "
+            f"RPE ({r['delta']:g} {r['delta_unit']}, {r['count']} pairs"
+            + (", scale-corrected" if r["scale_corrected"] else "")
+            + f") {result['rpe_rmse_m']:.4g} m / {result['rpe_rot_rmse_deg']:.3g} deg"
         )
     return "\n".join(lines)

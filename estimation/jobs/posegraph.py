@@ -53,20 +53,150 @@ def _load(input: str | None, dataset: str | None, format: str) -> PoseGraph:
     return g
 
 
-def _ground_truth(path: str, ids: list[int]) -> np.ndarray:
+def _is_tum(path: Path) -> bool:
+    """Whether the first data line starts with a number (TUM ``stamp x y z qx qy qz qw``), not a g2o/TORO tag."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                tok = line.split()
+                if tok and not tok[0].startswith("#"):
+                    float(tok[0])
+                    return True
+    except ValueError:
+        return False
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", path=path) from None
+    return False
+
+
+def _read_stamps(path: str) -> np.ndarray:
+    """Timestamps (n,) in seconds: the first column of a TUM file, or one number per line (``#`` comments)."""
     p = Path(path)
     try:
+        lines = p.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", path=p, field="--stamps") from None
+    data = [(k, line.split()) for k, line in enumerate(lines, 1) if line.strip() and not line.lstrip().startswith("#")]
+    if not data:
+        raise InputError("no timestamps", path=p, field="--stamps")
+    if len(data[0][1]) == 8:
+        return read_tum(p)[0]
+    out = []
+    for k, tok in data:
+        try:
+            if len(tok) != 1:
+                raise ValueError
+            out.append(float(tok[0]))
+        except ValueError:
+            raise InputError(
+                f"expected one timestamp (seconds) per line, or a TUM file, got {' '.join(tok)[:60]!r}",
+                path=p,
+                line=k,
+                field="--stamps",
+            ) from None
+    return np.asarray(out)
+
+
+def _trajectory_metrics(
+    poses: dict[int, np.ndarray],
+    path: str,
+    *,
+    stamps: str | None,
+    t_max_diff: float,
+    t_offset: float,
+    align: str,
+    delta: float,
+    delta_unit: str,
+    all_pairs: bool,
+) -> dict[str, Any]:
+    """ATE and RPE of the solution against a ground-truth file (see :func:`posegraph`)."""
+    from calgraph.estimation.posegraph import associate, ate, rpe
+
+    p = Path(path)
+    ids = sorted(poses)
+    est = np.stack([poses[v] for v in ids])
+    pairing: dict[str, Any]
+    if not _is_tum(p):
+        if stamps is not None:
+            raise InputError(
+                f"{p} is a g2o/TORO graph, matched to the solution by vertex id; --stamps pairs the vertices "
+                "with a TUM ground truth by time",
+                field="--stamps",
+            )
         g = read_posegraph(p, check_connected=False)
-        poses = g.poses
-        if not poses:
-            raise InputError("ground-truth file has no vertices", path=p)
-    except InputError:
-        _, P = read_tum(p)
-        poses = {k: row for k, row in enumerate(P)}
-    missing = [v for v in ids if v not in poses]
-    if missing:
-        raise InputError(f"ground truth lacks vertices {missing[:5]}", path=p)
-    return np.stack([poses[v] for v in ids])
+        missing = [v for v in ids if v not in g.poses]
+        if missing:
+            raise InputError(f"ground truth lacks vertices {missing[:5]}", path=p)
+        gt = np.stack([g.poses[v] for v in ids])
+        pairing = {"by": "vertex id", "pairs": len(ids)}
+    else:
+        t_ref, gt_all = read_tum(p)
+        if est.shape[1] == 3:  # a 2-D solution against a 3-D trajectory: compare as (4, 4) transforms
+            from calgraph.estimation.posegraph import as_transforms
+
+            est = as_transforms(est)
+            gt_all = as_transforms(gt_all)
+        if stamps is None:
+            if len(gt_all) != len(ids):
+                raise InputError(
+                    f"the TUM ground truth has {len(gt_all)} poses and the graph {len(ids)}: without --stamps its "
+                    "lines pair with the vertices in id order, so give --stamps FILE (one stamp per vertex) to pair "
+                    "them by time",
+                    path=p,
+                )
+            gt = gt_all
+            pairing = {"by": "line order", "pairs": len(ids)}
+        else:
+            t_est = _read_stamps(stamps)
+            if len(t_est) != len(ids):
+                raise InputError(
+                    f"{len(t_est)} timestamps for {len(ids)} vertices; expected one per vertex, in increasing id order",
+                    path=Path(stamps),
+                    field="--stamps",
+                )
+            ie, ir = associate(t_est, t_ref, max_diff=t_max_diff, offset=t_offset)
+            est, gt = est[ie], gt_all[ir]
+            pairing = {
+                "by": "timestamp",
+                "pairs": len(ie),
+                "estimate_poses": len(ids),
+                "ground_truth_poses": len(t_ref),
+                "t_max_diff_s": t_max_diff,
+                "t_offset_s": t_offset,
+                "max_abs_dt_s": float(np.max(np.abs(t_est[ie] + t_offset - t_ref[ir]))),
+            }
+    a = ate(est, gt, align=align)
+    r = rpe(est, gt, delta=delta, delta_unit=delta_unit, all_pairs=all_pairs, correct_scale=align == "sim3")
+
+    def stats(e: Any) -> dict[str, Any]:
+        return {
+            "rmse_m": e.rmse,
+            "mean_m": e.mean,
+            "median_m": e.median,
+            "max_m": e.max,
+            "rot_rmse_deg": e.rot_rmse_deg,
+            "count": e.count,
+        }
+
+    return {
+        "ate_rmse_m": a.rmse,
+        "ate_rot_rmse_deg": a.rot_rmse_deg,
+        "rpe_rmse_m": r.rmse,
+        "rpe_rot_rmse_deg": r.rot_rmse_deg,
+        "metrics": {
+            "association": pairing,
+            "align": align,
+            "scale": a.scale,
+            "ate": stats(a),
+            "rpe": {
+                **stats(r),
+                "delta": delta,
+                "delta_unit": delta_unit,
+                "all_pairs": all_pairs,
+                "scale_corrected": align == "sim3",
+            },
+        },
+    }
 
 
 def posegraph(
@@ -84,6 +214,13 @@ def posegraph(
     certify: bool = False,
     cross_check: bool = False,
     ground_truth: str | None = None,
+    stamps: str | None = None,
+    t_max_diff: float = 0.01,
+    t_offset: float = 0.0,
+    align: str = "se3",
+    delta: float = 1,
+    delta_unit: str = "frames",
+    all_pairs: bool = False,
     marginals: str | None = None,
     seed: int = 0,
     state: SharedState | None = None,
@@ -99,7 +236,16 @@ def posegraph(
     or sesync with ``certify``, with a notice), ``max_iterations``; ``write`` (the optimised graph,
     TORO if it ends in .graph), ``certify`` (SE-Sync certificate: needs the SE-Sync objective, so
     ``weights="file"`` with it is an :class:`InputError` before anything is read), ``cross_check``
-    (CasADi), ``ground_truth`` (a file for ATE/RPE), ``marginals`` (comma-separated vertex ids).
+    (CasADi), ``marginals`` (comma-separated vertex ids).
+
+    Trajectory metrics (as evo's ``evo_ape``/``evo_rpe``, see :mod:`calgraph.estimation.posegraph.metrics`):
+    ``ground_truth`` is a g2o/TORO file (poses matched by vertex id) or a TUM file. A TUM ground
+    truth pairs with the vertices (in increasing id order) line by line, or, with ``stamps`` (a
+    file of one stamp per vertex, in id order: a TUM file's first column or one number per line),
+    by time: nearest stamp within ``t_max_diff`` seconds after adding ``t_offset`` to the
+    vertices' stamps, one to one. ``align`` (se3, sim3, none) aligns the estimate for the ATE;
+    the RPE over ``delta`` ``delta_unit`` (frames or m; consecutive pairs as evo's default, or
+    ``all_pairs``) needs no alignment, and with sim3 is scale-corrected (evo's ``--correct_scale``).
     ``on_iteration(iteration, cost_before, cost_after)`` is called after each solver iteration (the CLI
     draws a status line with it, which ``log("")`` ends).
     """
@@ -117,6 +263,27 @@ def posegraph(
     _check.flag(certify, "--certify")
     _check.flag(cross_check, "--cross-check")
     _check.text(ground_truth, "--ground-truth", optional=True)
+    _check.text(stamps, "--stamps", optional=True)
+    t_max_diff = _check.number(t_max_diff, "--t-max-diff")
+    t_offset = _check.number(t_offset, "--t-offset")
+    from calgraph.estimation.posegraph.metrics import ALIGNMENTS, DELTA_UNITS
+
+    _check.choice(align, ALIGNMENTS, "--align")
+    _check.choice(delta_unit, DELTA_UNITS, "--delta-unit")
+    delta = _check.number(delta, "--delta")
+    _check.flag(all_pairs, "--all-pairs")
+    if not (np.isfinite(t_max_diff) and t_max_diff >= 0):
+        raise InputError(f"expected a non-negative number of seconds, got {t_max_diff}", field="--t-max-diff")
+    if not np.isfinite(t_offset):
+        raise InputError(f"expected a finite number of seconds, got {t_offset}", field="--t-offset")
+    if delta_unit == "frames" and (delta != int(delta) or delta < 1):
+        raise InputError(f"a delta in frames must be a positive integer, got {delta:g}", field="--delta")
+    if delta_unit == "m" and not (np.isfinite(delta) and delta > 0):
+        raise InputError(f"a delta in metres must be positive, got {delta:g}", field="--delta")
+    if delta_unit == "frames":
+        delta = int(delta)
+    if stamps is not None and not ground_truth:
+        raise InputError("--stamps gives the vertices' times for a TUM --ground-truth; there is none", field="--stamps")
     _check.text(marginals, "--marginals", optional=True)
     seed = _check.integer(seed, "--seed")
     if certify and weights == "file":
@@ -224,17 +391,19 @@ def posegraph(
             ),
         }
     if ground_truth:
-        from calgraph.estimation.posegraph import ate, rpe
-
-        ids = sorted(sol.poses)
-        gt = _ground_truth(ground_truth, ids)
-        est = np.stack([sol.poses[v] for v in ids])
-        a = ate(est, gt, align="se3")
-        r = rpe(est, gt)
-        result["ate_rmse_m"] = a.rmse
-        result["ate_rot_rmse_deg"] = a.rot_rmse_deg
-        result["rpe_rmse_m"] = r.rmse
-        result["rpe_rot_rmse_deg"] = r.rot_rmse_deg
+        result.update(
+            _trajectory_metrics(
+                sol.poses,
+                ground_truth,
+                stamps=stamps,
+                t_max_diff=t_max_diff,
+                t_offset=t_offset,
+                align=align,
+                delta=delta,
+                delta_unit=delta_unit,
+                all_pairs=all_pairs,
+            )
+        )
     if marginals:
         from calgraph.estimation.posegraph import marginal_covariances
 

@@ -48,7 +48,16 @@ if TYPE_CHECKING:
         validate,
     )
     from calgraph.estimation.posegraph.init import INITIALISATIONS, initial_estimate, translations_given_rotations
-    from calgraph.estimation.posegraph.metrics import TrajectoryError, as_transforms, ate, marginal_covariances, rpe
+    from calgraph.estimation.posegraph.metrics import (
+        TrajectoryError,
+        alignment,
+        as_transforms,
+        associate,
+        ate,
+        marginal_covariances,
+        relative_pairs,
+        rpe,
+    )
     from calgraph.estimation.posegraph.solve import (
         ROBUST_KERNELS,
         PoseGraphSolution,
@@ -89,9 +98,12 @@ _PUBLIC: dict[str, str] = {
     "pose2_log": "casadi",
     "solve_posegraph_casadi": "casadi",
     "TrajectoryError": "metrics",
+    "alignment": "metrics",
     "as_transforms": "metrics",
+    "associate": "metrics",
     "ate": "metrics",
     "marginal_covariances": "metrics",
+    "relative_pairs": "metrics",
     "rpe": "metrics",
 }
 
@@ -106,7 +118,9 @@ __all__ = [
     "PoseGraph",
     "PoseGraphSolution",
     "TrajectoryError",
+    "alignment",
     "as_transforms",
+    "associate",
     "ate",
     "between_information_gtsam",
     "build_graph",
@@ -120,6 +134,7 @@ __all__ = [
     "pose_from_matrix",
     "pose_matrix",
     "poses_to_values",
+    "relative_pairs",
     "rotations_translations",
     "rpe",
     "sesync_cost",
