@@ -115,7 +115,7 @@ def format_human(result: dict[str, Any]) -> str:
             f"  {pairs['pairs']} poses paired by {pairs['by']}; ATE ({m['align']}"
             + (f", scale {m['scale']:.6g}" if m["align"] == "sim3" else "")
             + f") {result['ate_rmse_m']:.4g} m, "
-            f"RPE ({r['delta']:g} {r['delta_unit']}, {r['count']} pairs"
+            f"RPE ({r['delta']:g} {r['delta_unit']}{', all pairs' if r['all_pairs'] else ''}, {r['count']} pairs"
             + (", scale-corrected" if r["scale_corrected"] else "")
             + f") {result['rpe_rmse_m']:.4g} m / {result['rpe_rot_rmse_deg']:.3g} deg"
         )

@@ -166,7 +166,12 @@ def _trajectory_metrics(
                 "max_abs_dt_s": float(np.max(np.abs(t_est[ie] + t_offset - t_ref[ir]))),
             }
     a = ate(est, gt, align=align)
-    r = rpe(est, gt, delta=delta, delta_unit=delta_unit, all_pairs=all_pairs, correct_scale=align == "sim3")
+    try:
+        r = rpe(est, gt, delta=delta, delta_unit=delta_unit, all_pairs=all_pairs, correct_scale=align == "sim3")
+    except InputError as exc:
+        if exc.field != "delta":
+            raise
+        raise InputError(exc.message, field="--delta") from None
 
     def stats(e: Any) -> dict[str, Any]:
         return {

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gtsam
+import numpy as np
 import pytest
 
 from calgraph.datasets.gtsam_data import posegraph_file
@@ -109,8 +110,6 @@ def test_chordal_failure_is_one_warning_line_not_a_traceback(cli, tmp_path):
 
 def _indefinite_3d(tmp_path) -> str:
     """A 3-D triangle whose third edge (line 6) has an indefinite information: blocks I and 2 I, coupling 2 I."""
-    import numpy as np
-
     info = np.block([[np.eye(3), 2 * np.eye(3)], [2 * np.eye(3), 2 * np.eye(3)]])
     good = " ".join(map(repr, np.eye(6)[np.triu_indices(6)].tolist()))
     bad = " ".join(map(repr, info[np.triu_indices(6)].tolist()))
@@ -168,3 +167,126 @@ def test_landmark_graph_is_refused_with_the_line_not_solved_without_its_landmark
     assert r.code == 2
     assert "victoriaPark_reduced_1k.g2o:" in r.stderr and "606 LANDMARK2" in r.stderr
     assert "unread tag" not in r.stderr and "Traceback" not in r.stderr
+
+
+def _tum_ground_truth_of_the_solution(cli, tmp_path):
+    """Solve pose3example-grid; write a TUM ground truth = Sim(3)(scale 2) of the solution with 1 mm noise, at
+    stamps 100 + 0.1 k (2 ms jitter), vertices 5 and 17 missing, decoy lines 0.05 s off; and the vertices' stamps
+    0.1 k on a clock 100 s behind."""
+    from calgraph.datasets.posegraph_io import write_tum
+    from calgraph.estimation.posegraph import as_transforms
+
+    r = cli("posegraph", "--dataset", "pose3example-grid", "--write", "opt.g2o", "--json", "--out", "s.rrd")
+    assert r.code == 0, r.stderr
+    g = read_g2o(tmp_path / "opt.g2o")
+    ids = sorted(g.poses)
+    est = as_transforms(np.stack([g.poses[v] for v in ids]))
+    rng = np.random.default_rng(4)
+    S = gtsam.Similarity3(gtsam.Rot3.RzRyRx(0.3, 0.2, -1.1), np.array([5.0, -2.0, 1.0]), 2.0)
+    gt = np.stack([S.transformFrom(gtsam.Pose3(T)).matrix() for T in est])
+    gt[:, :3, 3] += rng.normal(scale=1e-3, size=(len(gt), 3))
+    keep = [k for k in range(len(ids)) if k not in (5, 17)]
+    t_gt = 100 + 0.1 * np.arange(len(ids)) + rng.uniform(-0.002, 0.002, len(ids))
+    decoy_t = t_gt[keep] + 0.05
+    decoys = gt[keep].copy()
+    decoys[:, :3, 3] += 50.0
+    order = np.argsort(np.concatenate([t_gt[keep], decoy_t]))
+    write_tum(
+        tmp_path / "gt.tum", np.concatenate([t_gt[keep], decoy_t])[order], np.concatenate([gt[keep], decoys])[order]
+    )
+    (tmp_path / "stamps.txt").write_text("# vertex stamps\n" + "".join(f"{0.1 * k!r}\n" for k in range(len(ids))))
+    return est, gt, keep
+
+
+def _evo_numbers(est, gt, align, pairs):
+    """evo's ATE (positions after the Umeyama alignment) and RPE (E_ij translation norm) formulas."""
+    from calgraph.estimation.geometry import umeyama
+
+    a = umeyama(gt[:, :3, 3], est[:, :3, 3], with_scale=align == "sim3")
+    p = a.scale * est[:, :3, 3] @ a.R_a_b.T + a.t_a_b
+    ate = np.sqrt(np.mean(np.sum((gt[:, :3, 3] - p) ** 2, axis=1)))
+    P = est.copy()
+    if align == "sim3":
+        P[:, :3, 3] *= a.scale
+    inv = np.linalg.inv
+    t = [np.linalg.norm((inv(inv(gt[i]) @ gt[j]) @ (inv(P[i]) @ P[j]))[:3, 3]) for i, j in pairs]
+    return ate, np.sqrt(np.mean(np.square(t))), a.scale
+
+
+def test_tum_ground_truth_paired_by_time_with_offset_sim3_and_scale_corrected_rpe(cli, tmp_path):
+    est, gt, keep = _tum_ground_truth_of_the_solution(cli, tmp_path)
+    r = cli(
+        "posegraph", "--dataset", "pose3example-grid", "--ground-truth", "gt.tum", "--stamps", "stamps.txt",
+        "--t-offset", "100", "--align", "sim3", "--delta", "2", "--json", "--out", "m.rrd",
+    )  # fmt: skip
+    assert r.code == 0, r.stderr
+    m = r.json["metrics"]
+    assoc = m["association"]
+    assert (assoc["by"], assoc["pairs"], assoc["estimate_poses"], assoc["ground_truth_poses"]) == (
+        "timestamp",
+        25,
+        27,
+        50,
+    )
+    assert assoc["max_abs_dt_s"] <= 0.002 + 1e-9  # the jitter; no decoy (0.05 s away) was taken
+    # evo's numbers on the 25 paired poses: consecutive pairs 2 frames apart (0, 2), (2, 4), ... of the paired list
+    e, g = est[keep], gt[keep]
+    pairs = [(i, i + 2) for i in range(0, 25 - 2, 2)]
+    ate, rpe, scale = _evo_numbers(e, g, "sim3", pairs)
+    assert r.json["ate_rmse_m"] == pytest.approx(ate, rel=1e-9)
+    assert r.json["rpe_rmse_m"] == pytest.approx(rpe, rel=1e-9)
+    assert m["scale"] == pytest.approx(scale, rel=1e-12) and m["scale"] == pytest.approx(2.0, rel=1e-3)
+    assert m["rpe"]["count"] == len(pairs) == 12 and m["rpe"]["scale_corrected"] is True
+    assert r.json["ate_rmse_m"] < 3e-3 and r.json["rpe_rmse_m"] < 5e-3  # the 1 mm noise, once the scale is known
+    # rigid alignment cannot explain the scale: large errors, and an RPE without scale correction
+    r = cli(
+        "posegraph", "--dataset", "pose3example-grid", "--ground-truth", "gt.tum", "--stamps", "stamps.txt",
+        "--t-offset", "100", "--align", "se3", "--delta", "2", "--json", "--out", "m.rrd",
+    )  # fmt: skip
+    assert r.code == 0, r.stderr
+    ate, rpe, _ = _evo_numbers(e, g, "se3", pairs)
+    assert r.json["ate_rmse_m"] == pytest.approx(ate, rel=1e-9) and r.json["ate_rmse_m"] > 0.1
+    assert r.json["rpe_rmse_m"] == pytest.approx(rpe, rel=1e-9) and r.json["rpe_rmse_m"] > 0.1
+    # human output names the pairing, alignment and RPE pairs
+    r = cli(
+        "posegraph", "--dataset", "pose3example-grid", "--ground-truth", "gt.tum", "--stamps", "stamps.txt",
+        "--t-offset", "100", "--align", "sim3", "--delta", "4", "--delta-unit", "m", "--all-pairs", "--out", "m.rrd",
+    )  # fmt: skip
+    assert r.code == 0, r.stderr
+    assert "25 poses paired by timestamp; ATE (sim3, scale 1.9999" in r.stdout
+    assert "RPE (4 m, all pairs, " in r.stdout and "scale-corrected" in r.stdout
+
+
+def test_ground_truth_pairing_errors_name_the_option(cli, tmp_path):
+    from calgraph.datasets.posegraph_io import write_tum
+
+    est, _, _ = _tum_ground_truth_of_the_solution(cli, tmp_path)
+    base = ("posegraph", "--dataset", "pose3example-grid", "--out", "e.rrd")
+    # a TUM file as long as the graph pairs line by line, whatever its stamps
+    write_tum(tmp_path / "same.tum", 1000.0 + 3.0 * np.arange(len(est)), est)
+    r = cli(*base, "--ground-truth", "same.tum", "--align", "none", "--json")
+    assert r.code == 0, r.stderr
+    assert r.json["metrics"]["association"] == {"by": "line order", "pairs": 27}
+    assert r.json["ate_rmse_m"] < 1e-9 and r.json["rpe_rmse_m"] < 1e-9
+    (tmp_path / "e.rrd").unlink()  # the failures below must write none
+    # without the offset, no stamp is within 0.01 s
+    r = cli(*base, "--ground-truth", "gt.tum", "--stamps", "stamps.txt")
+    assert r.code == 2 and "no timestamps of the estimate and the ground truth match within 0.01 s" in r.stderr
+    # a TUM ground truth of another length without --stamps
+    r = cli(*base, "--ground-truth", "gt.tum")
+    assert r.code == 2 and "has 50 poses and the graph 27" in r.stderr and "--stamps" in r.stderr
+    # stamps for the wrong number of vertices
+    (tmp_path / "short.txt").write_text("0\n0.1\n")
+    r = cli(*base, "--ground-truth", "gt.tum", "--stamps", "short.txt")
+    assert r.code == 2 and "2 timestamps for 27 vertices" in r.stderr
+    (tmp_path / "bad.txt").write_text("0\n0.1 0.2\n")
+    r = cli(*base, "--ground-truth", "gt.tum", "--stamps", "bad.txt")
+    assert r.code == 2 and "bad.txt:2" in r.stderr and "one timestamp" in r.stderr
+    # --stamps with a g2o ground truth (matched by vertex id), or without any ground truth
+    r = cli(*base, "--ground-truth", "opt.g2o", "--stamps", "stamps.txt")
+    assert r.code == 2 and "matched to the solution by vertex id" in r.stderr
+    r = cli(*base, "--stamps", "stamps.txt")
+    assert r.code == 2 and "--stamps" in r.stderr
+    r = cli(*base, "--ground-truth", "opt.g2o", "--delta", "1.5")
+    assert r.code == 2 and "--delta" in r.stderr and "positive integer" in r.stderr
+    assert not (tmp_path / "e.rrd").exists()
