@@ -76,7 +76,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument(
         "--all-pairs",
         action="store_true",
-        help="RPE over every pair delta apart, not consecutive non-overlapping pairs (evo's default)",
+        help="RPE over every pair delta apart (evo's --all_pairs); default: consecutive non-overlapping pairs, "
+        "as evo's default",
     )
     p.add_argument("--marginals", metavar="IDS", help="comma-separated vertex ids whose marginal covariance to report")
 

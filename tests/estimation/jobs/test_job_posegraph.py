@@ -268,6 +268,13 @@ def test_ground_truth_pairing_errors_name_the_option(cli, tmp_path):
     assert r.code == 0, r.stderr
     assert r.json["metrics"]["association"] == {"by": "line order", "pairs": 27}
     assert r.json["ate_rmse_m"] < 1e-9 and r.json["rpe_rmse_m"] < 1e-9
+    # the vertices' stamps may come as a TUM file (its first column), e.g. the trajectory the graph was built from
+    write_tum(tmp_path / "stamps.tum", 0.1 * np.arange(len(est)), est)
+    r = cli(
+        *base, "--ground-truth", "gt.tum", "--stamps", "stamps.tum", "--t-offset", "100", "--align", "sim3", "--json"
+    )
+    assert r.code == 0, r.stderr
+    assert r.json["metrics"]["association"]["pairs"] == 25 and r.json["ate_rmse_m"] < 3e-3
     (tmp_path / "e.rrd").unlink()  # the failures below must write none
     # without the offset, no stamp is within 0.01 s
     r = cli(*base, "--ground-truth", "gt.tum", "--stamps", "stamps.txt")
@@ -290,3 +297,25 @@ def test_ground_truth_pairing_errors_name_the_option(cli, tmp_path):
     r = cli(*base, "--ground-truth", "opt.g2o", "--delta", "1.5")
     assert r.code == 2 and "--delta" in r.stderr and "positive integer" in r.stderr
     assert not (tmp_path / "e.rrd").exists()
+
+
+def test_2d_solution_against_a_tum_ground_truth(cli, tmp_path):
+    from calgraph.datasets.posegraph_io import write_tum
+    from calgraph.estimation.posegraph import as_transforms
+
+    r = cli("posegraph", "--dataset", "pose2example", "--write", "opt.g2o", "--json", "--out", "a.rrd")
+    assert r.code == 0, r.stderr
+    g = read_g2o(tmp_path / "opt.g2o")
+    P = as_transforms(np.stack([g.poses[v] for v in sorted(g.poses)]))
+    T = np.eye(4)
+    T[:2, :2] = [[0.0, -1.0], [1.0, 0.0]]  # a quarter turn about z and a shift: rigid, so SE(2)-aligned ATE is 0
+    T[:2, 3] = [3.0, -4.0]
+    write_tum(tmp_path / "gt.tum", np.arange(len(P)) * 0.5, np.einsum("ab,nbc->nac", T, P))
+    (tmp_path / "t.txt").write_text("".join(f"{k * 0.5 + 0.004!r}\n" for k in range(len(P))))
+    r = cli("posegraph", "--dataset", "pose2example", "--ground-truth", "gt.tum", "--stamps", "t.txt", "--json")
+    assert r.code == 0, r.stderr
+    assert r.json["metrics"]["association"]["pairs"] == len(P)
+    assert r.json["ate_rmse_m"] < 1e-9 and r.json["rpe_rmse_m"] < 1e-9 and r.json["rpe_rot_rmse_deg"] < 1e-6
+    r = cli("posegraph", "--dataset", "pose2example", "--ground-truth", "gt.tum", "--align", "none", "--json")
+    assert r.code == 0, r.stderr
+    assert r.json["ate_rmse_m"] > 1 and r.json["rpe_rmse_m"] < 1e-9  # RPE does not see a rigid motion
