@@ -62,6 +62,9 @@ __all__ = [
     "read_pose_file",
     "load_image_session",
     "load_charuco_session",
+    "detect_stations",
+    "chessboard_session",
+    "charuco_session",
     "read_pose_stream",
     "load_ethz",
     "handeye_shared_dir",
@@ -88,8 +91,14 @@ class CameraInfo:
     image_size: tuple[int, int]
 
 
-def _yaml_list(text: str, block: str, path: Path) -> list[float]:
-    m = re.search(rf"^{block}:\s*\n(?:[ \t]+\w+:.*\n)*?[ \t]+data:\s*\[([^\]]*)\]", text, flags=re.M)
+def _yaml_list(text: str, block: str, path: Path, aliases: tuple[str, ...] = ()) -> list[float]:
+    """The ``data: [...]`` list of the mapping ``block`` (or an alias); ``!!opencv-matrix`` tags allowed."""
+    names = "|".join(re.escape(b) for b in (block, *aliases))
+    m = re.search(
+        rf"^(?:{names}):[ \t]*(?:!!opencv-matrix)?[ \t]*\n(?:[ \t]+\w+:.*\n)*?[ \t]+data:\s*\[([^\]]*)\]",
+        text,
+        flags=re.M,
+    )
     if m is None:
         raise InputError(f"missing {block}.data", path=path, field=block)
     try:
@@ -99,9 +108,12 @@ def _yaml_list(text: str, block: str, path: Path) -> list[float]:
 
 
 def read_camera_info(path: str | Path) -> CameraInfo:
-    """Read a ROS ``camera_info.yaml`` (plumb_bob): K, distortion and image size.
+    """Read a ROS ``camera_info.yaml`` (plumb_bob) or an OpenCV calibration YAML: K, distortion, image size.
 
-    Raises :class:`InputError` naming the file and field when something is missing or malformed.
+    The OpenCV form is what ``cv::FileStorage`` writes (``%YAML:1.0``, ``camera_matrix`` and
+    ``distortion_coefficients`` as ``!!opencv-matrix`` with ``data: [...]``; ``cameraMatrix`` /
+    ``distCoeffs`` are accepted too), with ``image_width`` and ``image_height``. Raises
+    :class:`InputError` naming the file and field when something is missing or malformed.
     """
     p = Path(path)
     text = read_text(p)
@@ -114,10 +126,10 @@ def read_camera_info(path: str | Path) -> CameraInfo:
     model = re.search(r"^distortion_model:\s*(\S+)", text, flags=re.M)
     if model is not None and model.group(1).strip("\"'") not in ("plumb_bob", "rational_polynomial"):
         raise InputError(f"unsupported distortion model {model.group(1)!r}", path=p, field="distortion_model")
-    K = _yaml_list(text, "camera_matrix", p)
+    K = _yaml_list(text, "camera_matrix", p, ("cameraMatrix",))
     if len(K) != 9:
         raise InputError(f"expected 9 numbers, got {len(K)}", path=p, field="camera_matrix")
-    d = _yaml_list(text, "distortion_coefficients", p)
+    d = _yaml_list(text, "distortion_coefficients", p, ("distCoeffs", "dist_coeffs"))
     if len(d) not in (4, 5, 8):
         raise InputError(f"expected 4, 5 or 8 numbers, got {len(d)}", path=p, field="distortion_coefficients")
     return CameraInfo(np.asarray(K, dtype=float).reshape(3, 3), np.asarray(d, dtype=float), (size[0], size[1]))
@@ -185,28 +197,33 @@ def _find_camera_info(d: Path, camera_info: str | Path | None) -> CameraInfo:
     return read_camera_info(camera_info)
 
 
-def _detect_folder(
-    d: Path,
+def detect_stations(
+    items: list[tuple[str, Path, FloatArray | Path | None]],
     cam: CameraInfo,
-    image_suffix: str,
-    pose_suffix: str,
     detect: Callable[[NDArray[Any]], tuple[FloatArray, str] | None],
-    progress: Callable[[Any], Any] | None,
+    progress: Callable[[Any], Any] | None = None,
+    *,
+    where: str | Path = "",
 ) -> tuple[list[str], list[tuple[str, str]], FloatArray, FloatArray, list[str]]:
-    """Run ``detect`` on every ``NNN{image_suffix}`` with a ``NNN{pose_suffix}``: ids, skipped, H, pixels, detectors."""
+    """Run ``detect`` on each ``(id, image, hand pose)``: ids, skipped ``(id, reason)``, (N, 4, 4) H, pixels, detectors.
+
+    The hand pose is a (4, 4) ``T_base_hand``, a pose file (:func:`read_pose_file`, read only for
+    stations whose board is found) or None (station skipped: no pose). Raises :class:`InputError`
+    (naming ``where``) if fewer than 3 stations remain, or if an image's size differs from ``cam``.
+    """
     import cv2
 
-    images = sorted(d.glob(f"*{image_suffix}"))
     stations: list[str] = []
     skipped: list[tuple[str, str]] = []
     hands, pix = [], []
     detectors: list[str] = []
-    it = progress(images) if progress is not None else images
-    for img_path in it:
-        sid = img_path.name[: -len(image_suffix)]
-        pose_path = d / f"{sid}{pose_suffix}"
-        if not pose_path.is_file():
-            skipped.append((sid, f"no {pose_path.name}"))
+    it = progress(items) if progress is not None else items
+    for sid, img_path, pose in it:
+        if pose is None:
+            skipped.append((sid, "no hand pose"))
+            continue
+        if isinstance(pose, Path) and not pose.is_file():
+            skipped.append((sid, f"no {pose.name}"))
             continue
         image = cv2.imread(str(img_path), cv2.IMREAD_GRAYSCALE)
         if image is None:
@@ -220,13 +237,90 @@ def _detect_folder(
         if det is None:
             skipped.append((sid, "board not detected"))
             continue
-        hands.append(read_pose_file(pose_path))
+        hands.append(read_pose_file(pose) if isinstance(pose, Path) else np.asarray(pose, dtype=float))
         pix.append(det[0])
         detectors.append(det[1])
         stations.append(sid)
     if len(stations) < 3:
-        raise InputError(f"only {len(stations)} usable stations (skipped: {skipped})", path=d)
+        raise InputError(f"only {len(stations)} usable stations (skipped: {skipped})", path=where or None)
     return stations, skipped, np.stack(hands), np.stack(pix), detectors
+
+
+def _detect_folder(
+    d: Path,
+    cam: CameraInfo,
+    image_suffix: str,
+    pose_suffix: str,
+    detect: Callable[[NDArray[Any]], tuple[FloatArray, str] | None],
+    progress: Callable[[Any], Any] | None,
+) -> tuple[list[str], list[tuple[str, str]], FloatArray, FloatArray, list[str]]:
+    """:func:`detect_stations` on every ``NNN{image_suffix}`` paired with ``NNN{pose_suffix}``."""
+    items: list[tuple[str, Path, FloatArray | Path | None]] = []
+    for img_path in sorted(d.glob(f"*{image_suffix}")):
+        sid = img_path.name[: -len(image_suffix)]
+        items.append((sid, img_path, d / f"{sid}{pose_suffix}"))
+    return detect_stations(items, cam, detect, progress, where=d)
+
+
+def chessboard_session(
+    detected: tuple[list[str], list[tuple[str, str]], FloatArray, FloatArray, list[str]],
+    cam: CameraInfo,
+    board: Chessboard,
+    *,
+    setup: str = "eye_in_hand",
+    sigmas: HandEyeSigmas | None = None,
+    source: str = "",
+) -> ImageSession:
+    """An :class:`ImageSession` from :func:`detect_stations` output: orderings canonicalised, PnP poses, RMS."""
+    stations, skipped, H, pix, detectors = detected
+    px, C, mirrored, flipped, resid = canonicalise_board_orderings(H, pix, cam.K, cam.dist, board)
+    rms = np.array([pnp_pose(board.points, p, cam.K, cam.dist)[1] for p in px])
+    data = HandEyeData(
+        setup=setup,
+        T_base_hand=H,
+        T_cam_target=C,
+        target_points=board.points,
+        pixels=px,
+        K=cam.K,
+        dist=cam.dist,
+        image_size=cam.image_size,
+        sigmas=HandEyeSigmas() if sigmas is None else sigmas,
+        source=f"{source} ({len(stations)} stations; skipped {[s for s, _ in skipped]})",
+    )
+    return ImageSession(data, stations, skipped, rms, detectors, mirrored, flipped, np.rad2deg(resid))
+
+
+def charuco_session(
+    detected: tuple[list[str], list[tuple[str, str]], FloatArray, FloatArray, list[str]],
+    cam: CameraInfo,
+    board: CharucoBoard,
+    *,
+    setup: str = "eye_in_hand",
+    sigmas: HandEyeSigmas | None = None,
+    source: str = "",
+) -> ImageSession:
+    """An :class:`ImageSession` from :func:`detect_stations` output for a ChArUco board (PnP poses, RMS)."""
+    stations, skipped, H, px, detectors = detected
+    pts = board.points
+    poses = [pnp_pose(pts, p, cam.K, cam.dist) for p in px]
+    C = np.stack([c for c, _ in poses])
+    resid = motion_angle_residuals(H, C)
+    data = HandEyeData(
+        setup=setup,
+        T_base_hand=H,
+        T_cam_target=C,
+        target_points=pts,
+        pixels=px,
+        K=cam.K,
+        dist=cam.dist,
+        image_size=cam.image_size,
+        sigmas=HandEyeSigmas() if sigmas is None else sigmas,
+        source=f"{source} (ChArUco {board}; {len(stations)} stations; skipped {[s for s, _ in skipped]})",
+    )
+    none = np.zeros(len(H), dtype=bool)
+    return ImageSession(
+        data, stations, skipped, np.array([r for _, r in poses]), detectors, none, none.copy(), np.rad2deg(resid)
+    )
 
 
 def load_image_session(
@@ -251,24 +345,10 @@ def load_image_session(
     if not d.is_dir():
         raise InputError("image folder not found", path=d)
     cam = _find_camera_info(d, camera_info)
-    stations, skipped, H, pix, detectors = _detect_folder(
+    detected = _detect_folder(
         d, cam, image_suffix, pose_suffix, lambda im: detect_chessboard(im, board, K=cam.K, dist=cam.dist), progress
     )
-    px, C, mirrored, flipped, resid = canonicalise_board_orderings(H, pix, cam.K, cam.dist, board)
-    rms = np.array([pnp_pose(board.points, p, cam.K, cam.dist)[1] for p in px])
-    data = HandEyeData(
-        setup=setup,
-        T_base_hand=H,
-        T_cam_target=C,
-        target_points=board.points,
-        pixels=px,
-        K=cam.K,
-        dist=cam.dist,
-        image_size=cam.image_size,
-        sigmas=HandEyeSigmas() if sigmas is None else sigmas,
-        source=f"{d} ({len(stations)} stations; skipped {[s for s, _ in skipped]})",
-    )
-    return ImageSession(data, stations, skipped, rms, detectors, mirrored, flipped, np.rad2deg(resid))
+    return chessboard_session(detected, cam, board, setup=setup, sigmas=sigmas, source=str(d))
 
 
 def load_charuco_session(
@@ -293,29 +373,10 @@ def load_charuco_session(
     if not d.is_dir():
         raise InputError("image folder not found", path=d)
     cam = _find_camera_info(d, camera_info)
-    stations, skipped, H, px, detectors = _detect_folder(
+    detected = _detect_folder(
         d, cam, image_suffix, pose_suffix, lambda im: detect_charuco(im, board, min_corners), progress
     )
-    pts = board.points
-    poses = [pnp_pose(pts, p, cam.K, cam.dist) for p in px]
-    C = np.stack([c for c, _ in poses])
-    resid = motion_angle_residuals(H, C)
-    data = HandEyeData(
-        setup=setup,
-        T_base_hand=H,
-        T_cam_target=C,
-        target_points=pts,
-        pixels=px,
-        K=cam.K,
-        dist=cam.dist,
-        image_size=cam.image_size,
-        sigmas=HandEyeSigmas() if sigmas is None else sigmas,
-        source=f"{d} (ChArUco {board}; {len(stations)} stations; skipped {[s for s, _ in skipped]})",
-    )
-    none = np.zeros(len(H), dtype=bool)
-    return ImageSession(
-        data, stations, skipped, np.array([r for _, r in poses]), detectors, none, none.copy(), np.rad2deg(resid)
-    )
+    return charuco_session(detected, cam, board, setup=setup, sigmas=sigmas, source=str(d))
 
 
 @cache

@@ -13,12 +13,35 @@ HELP = "hand/eye calibration: one-stage factor graph with observability check, c
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS
+    from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, SETUPS
 
     src = p.add_mutually_exclusive_group()
     src.add_argument("--input", metavar="FILE.json", help="session in calgraph's hand/eye JSON format")
     src.add_argument(
         "--dataset", default=None, help="registered hand/eye dataset (default handeye_synth; see `calgraph datasets`)"
+    )
+    src.add_argument(
+        "--images", metavar="DIR", help="folder of board images (with --hand-poses, --camera-info, --board)"
+    )
+    p.add_argument(
+        "--hand-poses",
+        metavar="FILE",
+        help="with --images: per line an image name and T_base_hand as 16 numbers (row-major, m) or x y z qx qy qz qw",
+    )
+    p.add_argument(
+        "--camera-info", metavar="FILE.yaml", help="with --images: ROS camera_info or OpenCV calibration YAML"
+    )
+    p.add_argument(
+        "--board",
+        metavar="SPEC",
+        help="with --images: chessboard:COLSxROWS:SQUARE_M (inner corners) or "
+        "charuco:COLSxROWS:SQUARE_M:MARKER_M[:DICT] (squares)",
+    )
+    p.add_argument(
+        "--setup",
+        default="eye_in_hand",
+        choices=SETUPS,
+        help="with --images: eye_in_hand (X = T_hand_cam, default) or eye_to_hand (X = T_base_cam)",
     )
     p.add_argument("--stations", type=int, default=None, help="number of stations for synthetic datasets")
     p.add_argument("--method", default="graph", choices=METHODS, help="estimator (default graph: one-stage)")
@@ -26,7 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--residual",
         default=None,
         choices=RESIDUALS,
-        help="graph residual (default: pose if camera poses are given, else position, else reprojection)",
+        help="graph residual (default: reprojection with --images; else pose if camera poses are given, "
+        "else position, else reprojection)",
     )
     p.add_argument("--robust", default=None, choices=ROBUST_KERNELS, help="robust kernel on each station")
     p.add_argument("--robust-k", type=float, default=None, help="kernel threshold in sigmas")
@@ -80,6 +104,10 @@ def format_human(result: dict[str, Any]) -> str:
         for i, r in enumerate(res):
             mark = "  <- largest chi2" if i == worst else ""
             lines.append(f"{i:>7}  " + "  ".join(f"{r[k]:>10.4f}" for k in keys) + mark)
+    if result.get("skipped_stations"):
+        lines.append(
+            "skipped (not used): " + "; ".join(f"{s['image']} ({s['reason']})" for s in result["skipped_stations"])
+        )
     if "error_X" in result:
         e = result["error_X"]
         lines.append(f"error vs truth: {e['rot_deg']:.4f} deg, {e['trans_mm']:.3f} mm")

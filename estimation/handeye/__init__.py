@@ -10,6 +10,7 @@
 - :mod:`.opencv`: adapters to OpenCV's ``calibrateHandEye`` and ``calibrateRobotWorldHandEye`` (baselines).
 - :mod:`.consistency`: ground-truth-free consistency of a solution (spread of the predicted target pose).
 - :mod:`.time_offset`: time alignment of pose streams (SLERP interpolation, association, clock offset).
+- :mod:`.images`: a session from an image folder, a hand-poses file and camera info (:func:`session_from_images`).
 - :mod:`.trials`: the hand/eye Monte Carlo trial of the batch registry.
 
 Importing this package is cheap: the names below are loaded from their module on first use (the
@@ -51,6 +52,7 @@ if TYPE_CHECKING:
         initial_guess,
         station_residuals,
     )
+    from calgraph.estimation.handeye.images import IMAGE_SUFFIXES, parse_board, session_from_images
     from calgraph.estimation.handeye.observability import (
         Observability,
         analyse_observability,
@@ -122,6 +124,7 @@ _MODULES: dict[str, tuple[str, ...]] = {
     "consistency": ("PoseSpread", "mean_pose", "pose_spread", "predicted_Y", "target_spread"),
     "time_offset": ("associate_streams", "estimate_time_offset", "interpolate_poses"),
     "trials": ("handeye_trial",),
+    "images": ("IMAGE_SUFFIXES", "parse_board", "session_from_images"),
 }
 _HOME = {name: module for module, names in _MODULES.items() for name in names}
 
@@ -180,6 +183,9 @@ __all__ = [
     "estimate_time_offset",
     "interpolate_poses",
     "handeye_trial",
+    "IMAGE_SUFFIXES",
+    "parse_board",
+    "session_from_images",
 ]
 
 

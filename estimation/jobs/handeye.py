@@ -1,9 +1,12 @@
 """Hand/eye calibration (eye-in-hand or eye-to-hand) with uncertainty: the ``calgraph handeye`` job.
 
-Reads a session from a JSON file (:mod:`calgraph.datasets.handeye_json`) or a registered dataset,
-checks observability, solves the one-stage factor graph (or a closed form), reports X and Y
-with 1-sigma per axis and per-station residuals, and records frames, target, camera frustum,
-covariance ellipsoids and residual series (:func:`calgraph.estimation.state.layout.log_handeye`).
+Reads a session from a JSON file (:mod:`calgraph.datasets.handeye_json`), a registered dataset, or
+an image folder with a hand-poses file and camera info
+(:func:`calgraph.estimation.handeye.images.session_from_images`; stations whose board is not found
+are listed in the result's ``skipped_stations`` and on the log), checks observability, solves the
+one-stage factor graph (or a closed form), reports X and Y with 1-sigma per axis and per-station
+residuals, and records frames, target, camera frustum, covariance ellipsoids and residual series
+(:func:`calgraph.estimation.state.layout.log_handeye`).
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import numpy as np
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import pose_error
 from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, calibrate
-from calgraph.estimation.handeye.data import HandEyeData
+from calgraph.estimation.handeye.data import SETUPS, HandEyeData
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
 from calgraph.estimation.state.layout import frames_of, log_handeye
@@ -48,6 +51,35 @@ def _load(input: str | None, dataset: str | None, stations: int | None, seed: in
     return data
 
 
+def _load_images(
+    images: str, hand_poses: str | None, camera_info: str | None, board: str | None, setup: str, ctx: RunContext
+) -> tuple[HandEyeData, dict[str, Any]]:
+    """The session of an image folder and the detection report (stations, skipped, PnP RMS)."""
+    from calgraph.estimation.handeye.images import session_from_images
+
+    for value, option in ((hand_poses, "--hand-poses"), (camera_info, "--camera-info"), (board, "--board")):
+        if value is None:
+            raise InputError("required with --images", field=option)
+    assert hand_poses is not None and camera_info is not None and board is not None
+    session = session_from_images(
+        images,
+        hand_poses,
+        camera_info,
+        board,
+        setup=setup,
+        progress=lambda it: ctx.progress(it, total=len(it), desc="detecting the board"),
+    )
+    for name, reason in session.skipped:
+        ctx.log(f"handeye: skipped {name}: {reason}")
+    report = {
+        "stations": list(session.stations),
+        "skipped_stations": [{"image": name, "reason": reason} for name, reason in session.skipped],
+        "pnp_rms_px": session.reprojection_rms_px,
+        "detectors": list(session.detectors),
+    }
+    return session.data, report
+
+
 def _default_residual(data: HandEyeData) -> str:
     if data.T_cam_target is not None:
         return "pose"
@@ -60,6 +92,11 @@ def handeye(
     *,
     input: str | None = None,
     dataset: str | None = None,
+    images: str | None = None,
+    hand_poses: str | None = None,
+    camera_info: str | None = None,
+    board: str | None = None,
+    setup: str = "eye_in_hand",
     stations: int | None = None,
     method: str = "graph",
     residual: str | None = None,
@@ -76,16 +113,33 @@ def handeye(
 ) -> dict[str, Any]:
     """Calibrate X and Y of a hand/eye session and write it into ``state``; returns the result dict.
 
-    Parameters are the options of ``calgraph handeye``: ``input`` (a hand/eye JSON file) or ``dataset``
-    (a registered hand/eye dataset, default handeye_synth, ``stations`` for synthetic ones); ``method``
-    (graph or a closed form), ``residual`` (default: pose if camera poses are given, else position, else
+    Parameters are the options of ``calgraph handeye``: ``input`` (a hand/eye JSON file), ``dataset``
+    (a registered hand/eye dataset, default handeye_synth, ``stations`` for synthetic ones) or ``images``
+    (an image folder) with ``hand_poses`` (file), ``camera_info`` (ROS or OpenCV YAML), ``board``
+    (``chessboard:COLSxROWS:SQUARE_M`` or ``charuco:COLSxROWS:SQUARE_M:MARKER_M[:DICT]``) and ``setup``
+    (eye_in_hand or eye_to_hand); ``method`` (graph or a closed form), ``residual`` (default:
+    reprojection for an image folder; otherwise pose if camera poses are given, else position, else
     reprojection), ``robust`` and ``robust_k`` (kernel and threshold in sigmas), ``no_eiv`` (fix the hand
     poses), ``estimate_sigmas`` (variance components first), ``init`` (closed form for the start),
     ``cross_check`` (re-solve with CasADi). X and Y are 4x4 (metres); sigmas in degrees and metres.
     """
     _check.exclusive("--input", input is not None, "--dataset", dataset is not None)
-    _check.text(input, "--input", optional=True)
-    _check.text(dataset, "--dataset", optional=True)
+    _check.exclusive("--input", input is not None, "--images", images is not None)
+    _check.exclusive("--dataset", dataset is not None, "--images", images is not None)
+    for given, option in (
+        (input, "--input"),
+        (dataset, "--dataset"),
+        (images, "--images"),
+        (hand_poses, "--hand-poses"),
+        (camera_info, "--camera-info"),
+        (board, "--board"),
+    ):
+        _check.text(given, option, optional=True)
+    if images is None:
+        for given, option in ((hand_poses, "--hand-poses"), (camera_info, "--camera-info"), (board, "--board")):
+            if given is not None:
+                raise InputError("only with --images", field=option)
+    _check.choice(setup, SETUPS, "--setup")
     stations = _check.integer(stations, "--stations", optional=True)
     _check.choice(method, METHODS, "--method")
     _check.choice(residual, RESIDUALS, "--residual", optional=True)
@@ -96,7 +150,12 @@ def handeye(
     _check.choice(init, sorted(LINEAR_METHODS), "--init")
     seed = _check.integer(seed, "--seed")
     ctx = RunContext.make(seed, state, log, progress)
-    data = _load(input, dataset, stations, ctx.seed)
+    detection: dict[str, Any] = {}
+    if images is not None:
+        data, detection = _load_images(images, hand_poses, camera_info, board, setup, ctx)
+        residual = residual or "reprojection"
+    else:
+        data = _load(input, dataset, stations, ctx.seed)
     residual = residual or _default_residual(data)
     ctx.log(f"handeye: {data.n_stations} stations, {data.setup}, method {method}, residual {residual}")
     sigmas_est = None
@@ -150,6 +209,7 @@ def handeye(
         "observability": None if result.observability is None else result.observability.as_dict(),
         "solve_time_s": result.solve_time_s,
         "sigmas_estimated": sigmas_est,
+        **detection,
     }
     if data.truth is not None:
         er, et = pose_error(result.X, data.truth.X)
