@@ -16,7 +16,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, SETUPS
 
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--input", metavar="FILE.json", help="session in calgraph's hand/eye JSON format")
+    src.add_argument(
+        "--input",
+        metavar="FILE",
+        help="session in calgraph's hand/eye JSON format, or an easy_handeye2 .samples file (robot + tracker poses)",
+    )
     src.add_argument(
         "--dataset", default=None, help="registered hand/eye dataset (default handeye_synth; see `calgraph datasets`)"
     )
@@ -39,9 +43,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--setup",
-        default="eye_in_hand",
+        default=None,
         choices=SETUPS,
-        help="with --images: eye_in_hand (X = T_hand_cam, default) or eye_to_hand (X = T_base_cam)",
+        help="with --images or a .samples --input: eye_in_hand (X = T_hand_cam, default) or eye_to_hand "
+        "(X = T_base_cam)",
     )
     p.add_argument("--stations", type=int, default=None, help="number of stations for synthetic datasets")
     p.add_argument("--method", default="graph", choices=METHODS, help="estimator (default graph: one-stage)")

@@ -28,10 +28,14 @@ from calgraph.estimation.state.store import SharedState
 __all__ = ["handeye"]
 
 
-def _load(input: str | None, dataset: str | None, stations: int | None, seed: int) -> HandEyeData:
+def _load(input: str | None, dataset: str | None, stations: int | None, seed: int, setup: str | None) -> HandEyeData:
     if input is not None:
         if not os.path.exists(input):
             raise InputError("no such file", path=input, field="--input")
+        if input.lower().endswith(".samples"):
+            from calgraph.datasets.easy_handeye import read_easy_handeye_samples
+
+            return read_easy_handeye_samples(input, setup)
         from calgraph.datasets.handeye_json import load_handeye_json
 
         return load_handeye_json(input)
@@ -96,7 +100,7 @@ def handeye(
     hand_poses: str | None = None,
     camera_info: str | None = None,
     board: str | None = None,
-    setup: str = "eye_in_hand",
+    setup: str | None = None,
     stations: int | None = None,
     method: str = "graph",
     residual: str | None = None,
@@ -113,13 +117,15 @@ def handeye(
 ) -> dict[str, Any]:
     """Calibrate X and Y of a hand/eye session and write it into ``state``; returns the result dict.
 
-    Parameters are the options of ``calgraph handeye``: ``input`` (a hand/eye JSON file), ``dataset``
+    Parameters are the options of ``calgraph handeye``: ``input`` (a hand/eye JSON file, or an
+    easy_handeye2 ``.samples`` file: :mod:`calgraph.datasets.easy_handeye`), ``dataset``
     (a registered hand/eye dataset, default handeye_synth, ``stations`` for synthetic ones) or ``images``
     (an image folder) with ``hand_poses`` (file), ``camera_info`` (ROS or OpenCV YAML), ``board``
     (``chessboard:COLSxROWS:SQUARE_M`` or ``charuco:COLSxROWS:SQUARE_M:MARKER_M[:DICT]``) and ``setup``
-    (eye_in_hand or eye_to_hand); ``method`` (graph or a closed form), ``residual`` (default:
-    reprojection for an image folder; otherwise pose if camera poses are given, else position, else
-    reprojection), ``robust`` and ``robust_k`` (kernel and threshold in sigmas), ``no_eiv`` (fix the hand
+    (eye_in_hand, the default, or eye_to_hand; also for a ``.samples`` file without calibration_type);
+    ``method`` (graph or a closed form), ``residual`` (default: reprojection for an image folder;
+    otherwise pose if camera poses are given, else position, else reprojection), ``robust`` and
+    ``robust_k`` (kernel and threshold in sigmas), ``no_eiv`` (fix the hand
     poses), ``estimate_sigmas`` (variance components first), ``init`` (closed form for the start),
     ``cross_check`` (re-solve with CasADi). X and Y are 4x4 (metres); sigmas in degrees and metres.
     """
@@ -139,7 +145,9 @@ def handeye(
         for given, option in ((hand_poses, "--hand-poses"), (camera_info, "--camera-info"), (board, "--board")):
             if given is not None:
                 raise InputError("only with --images", field=option)
-    _check.choice(setup, SETUPS, "--setup")
+    _check.choice(setup, SETUPS, "--setup", optional=True)
+    if setup is not None and images is None and not (input or "").lower().endswith(".samples"):
+        raise InputError("only with --images or an easy_handeye2 .samples --input", field="--setup")
     stations = _check.integer(stations, "--stations", optional=True)
     _check.choice(method, METHODS, "--method")
     _check.choice(residual, RESIDUALS, "--residual", optional=True)
@@ -152,10 +160,10 @@ def handeye(
     ctx = RunContext.make(seed, state, log, progress)
     detection: dict[str, Any] = {}
     if images is not None:
-        data, detection = _load_images(images, hand_poses, camera_info, board, setup, ctx)
+        data, detection = _load_images(images, hand_poses, camera_info, board, setup or "eye_in_hand", ctx)
         residual = residual or "reprojection"
     else:
-        data = _load(input, dataset, stations, ctx.seed)
+        data = _load(input, dataset, stations, ctx.seed, setup)
     residual = residual or _default_residual(data)
     ctx.log(f"handeye: {data.n_stations} stations, {data.setup}, method {method}, residual {residual}")
     sigmas_est = None
