@@ -109,6 +109,9 @@ def format_human(result: dict[str, Any]) -> str:
         for i, r in enumerate(res):
             mark = "  <- largest chi2" if i == worst else ""
             lines.append(f"{i:>7}  " + "  ".join(f"{r[k]:>10.4f}" for k in keys) + mark)
+    motion = result.get("motion")
+    if motion and motion["weak_axes"]:
+        lines.append(f"motions: {motion['advice']}")
     if result.get("skipped_stations"):
         lines.append(
             "skipped (not used): " + "; ".join(f"{s['image']} ({s['reason']})" for s in result["skipped_stations"])

@@ -54,9 +54,11 @@ if TYPE_CHECKING:
     )
     from calgraph.estimation.handeye.images import IMAGE_SUFFIXES, parse_board, session_from_images
     from calgraph.estimation.handeye.observability import (
+        MotionAdvice,
         Observability,
         analyse_observability,
         check_motion_spread,
+        motion_advice,
         stacked_jacobian,
     )
     from calgraph.estimation.handeye.opencv import (
@@ -96,7 +98,14 @@ _MODULES: dict[str, tuple[str, ...]] = {
         "initial_guess",
         "station_residuals",
     ),
-    "observability": ("Observability", "analyse_observability", "check_motion_spread", "stacked_jacobian"),
+    "observability": (
+        "Observability",
+        "MotionAdvice",
+        "analyse_observability",
+        "check_motion_spread",
+        "motion_advice",
+        "stacked_jacobian",
+    ),
     "sigmas": ("SigmaEstimate", "estimate_sigmas"),
     "closed_form": (
         "LINEAR_METHODS",
@@ -152,6 +161,8 @@ __all__ = [
     "analyse_observability",
     "check_motion_spread",
     "stacked_jacobian",
+    "MotionAdvice",
+    "motion_advice",
     "SigmaEstimate",
     "estimate_sigmas",
     "LINEAR_METHODS",

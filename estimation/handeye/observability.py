@@ -14,7 +14,14 @@ from calgraph.estimation.handeye.closed_form import equation_terms
 from calgraph.estimation.handeye.data import HandEyeData
 from calgraph.estimation.handeye.residuals import _hand_sigmas, _station_eval, _station_sigmas, _stations
 
-__all__ = ["Observability", "stacked_jacobian", "check_motion_spread", "analyse_observability"]
+__all__ = [
+    "Observability",
+    "MotionAdvice",
+    "stacked_jacobian",
+    "motion_advice",
+    "check_motion_spread",
+    "analyse_observability",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -105,11 +112,111 @@ def stacked_jacobian(
     return np.concatenate(rows_r), np.vstack(rows_J)
 
 
+@dataclass(frozen=True)
+class MotionAdvice:
+    """What the recorded hand motions excite, in words a user can act on before the solve.
+
+    Attributes
+    ----------
+    spread_deg
+        (3,) rms relative hand rotation about each principal axis, degrees, largest first.
+    axes
+        (3, 3) the principal rotation axes (rows), unit vectors in ``frame``.
+    frame
+        "hand" (eye-in-hand: relative motions in the hand frame) or "base" (eye-to-hand).
+    missing
+        Indices into ``axes`` of directions with less than ``min_spread_deg`` rotation that
+        observability needs (all three for pure translations, the two across the one axis used).
+    weak
+        Indices of directions needed for observability with less than ``weak_deg`` (but not missing).
+    message
+        One paragraph: what is there, what is missing or weak, and what stations to add.
+    """
+
+    spread_deg: FloatArray
+    axes: FloatArray
+    frame: str
+    missing: tuple[int, ...]
+    weak: tuple[int, ...]
+    message: str
+
+    @property
+    def degenerate(self) -> bool:
+        """True when X cannot be determined from these motions."""
+        return bool(self.missing)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-able summary (degrees, unit axes)."""
+        return {
+            "spread_deg": [float(v) for v in self.spread_deg],
+            "axes": [[float(v) for v in a] for a in self.axes],
+            "frame": self.frame,
+            "missing_axes": [self.axes[i].tolist() for i in self.missing],
+            "weak_axes": [self.axes[i].tolist() for i in self.weak],
+            "advice": self.message,
+        }
+
+
+def _axis_name(v: FloatArray, frame: str) -> str:
+    """``hand z`` for a vector within ~8 deg of a frame axis (either sign), else the rounded vector."""
+    k = int(np.argmax(np.abs(v)))
+    if abs(v[k]) > 0.99:
+        return f"{frame} {'xyz'[k]}"
+    return f"{np.round(v, 2).tolist()} ({frame} frame)"
+
+
+def motion_advice(data: HandEyeData, *, min_spread_deg: float = 1.0, weak_deg: float = 5.0) -> MotionAdvice:
+    """Which rotation axes the hand motions excite, which are missing or weak, and what to add.
+
+    The relative hand rotations ``Log(R_Ai^T R_Aj)`` over all pairs are stacked; their singular
+    values divided by sqrt(pairs) give the rms rotation about each principal axis (degrees). X is
+    determined when the hand rotates about at least two non-parallel axes (Tsai & Lenz 1989, Chen
+    1991): a second spread below ``min_spread_deg`` is degenerate, below ``weak_deg`` weak.
+    """
+    A, _ = equation_terms(data)
+    R = A[:, :3, :3]
+    n = R.shape[0]
+    w = np.array([so3_log(R[i].T @ R[j]) for i in range(n) for j in range(i + 1, n)]).reshape(-1, 3)
+    _, s, Vt = np.linalg.svd(w, full_matrices=True)
+    spread = np.degrees(np.pad(s, (0, 3 - s.size)) / np.sqrt(max(w.shape[0], 1)))
+    frame = "hand" if data.setup == "eye_in_hand" else "base"
+    names = [_axis_name(v, frame) for v in Vt]
+    add = "add stations that turn the hand by 15-30 deg about"
+    if spread[0] < min_spread_deg:
+        missing: tuple[int, ...] = (0, 1, 2)
+        weak: tuple[int, ...] = ()
+        msg = (
+            f"the hand motions are pure translations (rms relative rotation {spread[0]:.3f} deg): the translation "
+            f"of X is undetermined; {add} two different axes, e.g. {frame} x and "
+            f"{frame} y (tilt the tool), keeping the board in view"
+        )
+    elif spread[1] < min_spread_deg:
+        missing, weak = (1, 2), ()
+        msg = (
+            f"all hand rotations are about one axis, {names[0]} (rms {spread[0]:.1f} deg; about the other axes "
+            f"{spread[1]:.3f} deg): the translation of X along it is undetermined; rotations across it are "
+            f"missing: {add} an axis across it, e.g. {names[1]} or {names[2]}"
+        )
+    elif spread[1] < weak_deg:
+        missing, weak = (), (1,)
+        msg = (
+            f"the hand rotates mostly about {names[0]} (rms {spread[0]:.1f} deg); about {names[1]} only "
+            f"{spread[1]:.1f} deg: the translation of X along {names[0]} is weakly determined; {add} {names[1]}"
+        )
+    else:
+        missing, weak = (), ()
+        msg = (
+            f"the hand rotates about {names[0]} ({spread[0]:.1f} deg rms), {names[1]} ({spread[1]:.1f} deg) "
+            f"and {names[2]} ({spread[2]:.1f} deg): X is determined"
+        )
+    return MotionAdvice(spread, Vt, frame, missing, weak, msg)
+
+
 def check_motion_spread(data: HandEyeData, *, min_spread_deg: float = 1.0) -> FloatArray:
     """Refuse motions that cannot determine X; returns the rms relative rotation per principal axis (deg, (3,)).
 
-    The relative hand rotations ``Log(R_Ai^T R_Aj)`` over all pairs are stacked and their
-    singular values divided by sqrt(pairs) give the rms rotation about each principal axis.
+    See :func:`motion_advice` (whose message, naming the missing rotation axes and the stations to
+    add, is the error's reason).
 
     Raises
     ------
@@ -118,28 +225,13 @@ def check_motion_spread(data: HandEyeData, *, min_spread_deg: float = 1.0) -> Fl
         one axis (second spread below it): the translation of X along that axis is then
         unobservable (Tsai & Lenz 1989, Chen 1991).
     """
-    A, _ = equation_terms(data)
-    R = A[:, :3, :3]
-    n = R.shape[0]
-    w = np.array([so3_log(R[i].T @ R[j]) for i in range(n) for j in range(i + 1, n)])
-    _, s, Vt = np.linalg.svd(w, full_matrices=False)
-    spread = np.degrees(s / np.sqrt(max(w.shape[0], 1)))
-    spread = np.pad(spread, (0, 3 - spread.size))
-    frame = "hand" if data.setup == "eye_in_hand" else "base"
-    if spread[0] < min_spread_deg:
-        raise DegenerateError(
-            "translation of X",
-            f"the hand motions are pure translations "
-            f"(rms relative rotation {spread[0]:.3f} deg < {min_spread_deg} deg)",
-        )
-    if spread[1] < min_spread_deg:
-        axis = np.round(Vt[0], 3).tolist()
-        raise DegenerateError(
-            f"translation of X along the rotation axis {axis} ({frame} frame)",
-            f"all hand rotations are about one axis "
-            f"(spread about the other axes {spread[1]:.3f} deg < {min_spread_deg} deg)",
-        )
-    return spread
+    adv = motion_advice(data, min_spread_deg=min_spread_deg)
+    if adv.missing == (0, 1, 2):
+        raise DegenerateError("translation of X", adv.message)
+    if adv.missing:
+        axis = np.round(adv.axes[0], 3).tolist()
+        raise DegenerateError(f"translation of X along the rotation axis {axis} ({adv.frame} frame)", adv.message)
+    return adv.spread_deg
 
 
 def _describe(v: FloatArray) -> str:

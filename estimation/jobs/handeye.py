@@ -166,6 +166,10 @@ def handeye(
         data = _load(input, dataset, stations, ctx.seed, setup)
     residual = residual or _default_residual(data)
     ctx.log(f"handeye: {data.n_stations} stations, {data.setup}, method {method}, residual {residual}")
+    from calgraph.estimation.handeye.observability import motion_advice
+
+    motion = motion_advice(data)
+    ctx.log(f"handeye: motions: {motion.message}")
     sigmas_est = None
     if estimate_sigmas:
         from dataclasses import replace
@@ -217,6 +221,7 @@ def handeye(
         "observability": None if result.observability is None else result.observability.as_dict(),
         "solve_time_s": result.solve_time_s,
         "sigmas_estimated": sigmas_est,
+        "motion": motion.as_dict(),
         **detection,
     }
     if data.truth is not None:

@@ -79,3 +79,62 @@ def test_weakly_excited_axis_is_named() -> None:
     assert res.observability is not None and res.observability.rank == 12
     assert any(w.startswith("translation of X along z") for w in res.observability.weak)
     assert res.sigma_trans_m is not None and res.sigma_trans_m[2] > 5 * np.median(res.sigma_trans_m)
+
+
+def _session_rotating_about(
+    axes_and_angles: list[tuple[list[float], float]], setup: str = "eye_in_hand"
+) -> HandEyeData:
+    """Exact stations whose hand rotations (from the first) are ``angle`` about ``axis`` (hand frame)."""
+    rng = np.random.default_rng(7)
+    X = random_pose(rng, trans=0.1)
+    Y = random_pose(rng, trans=1.0)
+    H0 = random_pose(rng, trans=0.5)
+    H = [H0]
+    for axis, angle in axes_and_angles:
+        a = np.asarray(axis, dtype=float)
+        step = transform_from_rt(so3_exp(angle * a / np.linalg.norm(a)), rng.normal(size=3) * 0.1)
+        H.append(H0 @ step)
+    Hs = np.stack(H)
+    if setup == "eye_in_hand":
+        B = np.stack([invert_transform(X) @ invert_transform(h) @ Y for h in Hs])
+    else:  # Y = T_hand_target, X = T_base_cam: T_cam_target = X^-1 H Y
+        B = np.stack([invert_transform(X) @ h @ Y for h in Hs])
+    return HandEyeData(setup, Hs, T_cam_target=B)
+
+
+def test_motion_advice_names_the_missing_axes() -> None:
+    from calgraph.estimation.handeye.observability import check_motion_spread, motion_advice
+
+    # every rotation about hand z: x and y are missing, and the advice says so in the hand frame
+    adv = motion_advice(_session_rotating_about([([0, 0, 1], t) for t in (0.3, 0.6, -0.4, 0.9)]))
+    assert adv.degenerate and adv.missing == (1, 2) and adv.frame == "hand"
+    assert abs(abs(adv.axes[0, 2]) - 1) < 1e-9
+    assert np.allclose(np.abs(adv.axes[1:, 2]), 0, atol=1e-9)  # the missing axes lie across z
+    assert "about one axis, hand z" in adv.message and "across it" in adv.message
+    with pytest.raises(DegenerateError, match="about one axis, hand z"):
+        check_motion_spread(_session_rotating_about([([0, 0, 1], t) for t in (0.3, 0.6, -0.4, 0.9)]))
+    # pure translations: everything is missing
+    adv = motion_advice(_session_rotating_about([([0, 0, 1], 0.0)] * 4))
+    assert adv.missing == (0, 1, 2) and "pure translations" in adv.message
+    # about z and, a little, about x (4 deg at one station): weak, named hand x
+    adv = motion_advice(_session_rotating_about([([0, 0, 1], 0.5), ([0, 0, 1], -0.5), ([1, 0, 0], np.radians(4))]))
+    assert not adv.degenerate and adv.weak == (1,)
+    assert (
+        "mostly about hand z" in adv.message
+        and "add stations that turn the hand by 15-30 deg about hand x" in adv.message
+    )
+    # two well-separated axes: determined, nothing to add; eye-to-hand motions are named in the base frame
+    adv = motion_advice(
+        _session_rotating_about([([0, 0, 1], 0.5), ([0, 1, 0], 0.5), ([1, 0, 0], -0.4)], setup="eye_to_hand")
+    )
+    assert not adv.degenerate and not adv.weak and adv.frame == "base" and "X is determined" in adv.message
+
+
+def test_the_job_reports_the_motion_advice_before_the_solve() -> None:
+    from calgraph.estimation.jobs.handeye import handeye
+
+    lines: list[str] = []
+    out = handeye(stations=12, log=lines.append)
+    assert out["motion"]["missing_axes"] == [] and len(out["motion"]["spread_deg"]) == 3
+    i = next(k for k, s in enumerate(lines) if s.startswith("handeye: motions:"))
+    assert "X is determined" in lines[i]
