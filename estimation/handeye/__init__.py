@@ -10,6 +10,7 @@
 - :mod:`.opencv`: adapters to OpenCV's ``calibrateHandEye`` and ``calibrateRobotWorldHandEye`` (baselines).
 - :mod:`.consistency`: ground-truth-free consistency of a solution (spread of the predicted target pose).
 - :mod:`.time_offset`: time alignment of pose streams (SLERP interpolation, association, clock offset).
+- :mod:`.images`: a session from an image folder, a hand-poses file and camera info (:func:`session_from_images`).
 - :mod:`.trials`: the hand/eye Monte Carlo trial of the batch registry.
 
 Importing this package is cheap: the names below are loaded from their module on first use (the
@@ -51,10 +52,13 @@ if TYPE_CHECKING:
         initial_guess,
         station_residuals,
     )
+    from calgraph.estimation.handeye.images import IMAGE_SUFFIXES, parse_board, session_from_images
     from calgraph.estimation.handeye.observability import (
+        MotionAdvice,
         Observability,
         analyse_observability,
         check_motion_spread,
+        motion_advice,
         stacked_jacobian,
     )
     from calgraph.estimation.handeye.opencv import (
@@ -94,7 +98,14 @@ _MODULES: dict[str, tuple[str, ...]] = {
         "initial_guess",
         "station_residuals",
     ),
-    "observability": ("Observability", "analyse_observability", "check_motion_spread", "stacked_jacobian"),
+    "observability": (
+        "Observability",
+        "MotionAdvice",
+        "analyse_observability",
+        "check_motion_spread",
+        "motion_advice",
+        "stacked_jacobian",
+    ),
     "sigmas": ("SigmaEstimate", "estimate_sigmas"),
     "closed_form": (
         "LINEAR_METHODS",
@@ -122,6 +133,7 @@ _MODULES: dict[str, tuple[str, ...]] = {
     "consistency": ("PoseSpread", "mean_pose", "pose_spread", "predicted_Y", "target_spread"),
     "time_offset": ("associate_streams", "estimate_time_offset", "interpolate_poses"),
     "trials": ("handeye_trial",),
+    "images": ("IMAGE_SUFFIXES", "parse_board", "session_from_images"),
 }
 _HOME = {name: module for module, names in _MODULES.items() for name in names}
 
@@ -149,6 +161,8 @@ __all__ = [
     "analyse_observability",
     "check_motion_spread",
     "stacked_jacobian",
+    "MotionAdvice",
+    "motion_advice",
     "SigmaEstimate",
     "estimate_sigmas",
     "LINEAR_METHODS",
@@ -180,6 +194,9 @@ __all__ = [
     "estimate_time_offset",
     "interpolate_poses",
     "handeye_trial",
+    "IMAGE_SUFFIXES",
+    "parse_board",
+    "session_from_images",
 ]
 
 
