@@ -202,6 +202,7 @@ def _wait_for(path: Path, proc: subprocess.Popen[str], timeout_s: float) -> None
     [(signal.SIGINT, 130, "interrupted", True), (signal.SIGTERM, 143, "terminated (SIGTERM)", True)],
     ids=["SIGINT", "SIGTERM"],
 )
+@pytest.mark.slow
 def test_signals_stop_a_real_run_cleanly(tmp_path, sig, code, says, as_json):
     """In a subprocess (the text form of both is checked in-process above)."""
     # 40 frames of 320x240 render for about 30 s: the signal arrives mid-run

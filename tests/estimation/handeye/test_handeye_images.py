@@ -276,6 +276,7 @@ def test_charuco_folder(tmp_path: Path) -> None:
     assert np.degrees(er) < 0.1 and et < 1e-3
 
 
+@pytest.mark.slow
 def test_shared_session_as_a_user_folder_gives_the_registered_loaders_X(
     shared_datasets: Path, tmp_path: Path, cli: Callable[..., Any]
 ) -> None:

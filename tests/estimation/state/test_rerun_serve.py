@@ -150,6 +150,7 @@ def test_a_signal_to_the_whole_process_group_stops_calgraph_cleanly() -> None:
     assert not alive
 
 
+@pytest.mark.slow
 def test_the_server_dies_with_a_killed_calgraph() -> None:
     if not sys.platform.startswith("linux"):
         pytest.skip("parent-death signal is Linux only")
@@ -163,6 +164,7 @@ def test_the_server_dies_with_a_killed_calgraph() -> None:
     assert _refused("127.0.0.1", web)
 
 
+@pytest.mark.slow
 def test_bind_opens_the_given_address() -> None:
     other = _non_loopback_ipv4()
     if other is None:
