@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 import os
 from collections.abc import Collection
@@ -26,22 +27,28 @@ def flag(value: Any, option: str) -> bool:
     return value
 
 
-def integer(value: Any, option: str, *, optional: bool = False) -> Any:
-    """An integer (``type=int`` option), as ``int``; None passes when ``optional``."""
+def integer(value: Any, option: str, *, optional: bool = False, minimum: int | None = None) -> Any:
+    """An integer (``type=int`` option), as ``int``, at least ``minimum`` if given; None passes when ``optional``."""
     if value is None and optional:
         return None
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise InputError(f"expected an integer, got {value!r}", field=option)
-    return int(value)
+    n = int(value)
+    if minimum is not None and n < minimum:
+        raise InputError(f"expected an integer >= {minimum}, got {n}", field=option)
+    return n
 
 
-def number(value: Any, option: str, *, optional: bool = False) -> Any:
-    """A real number (``type=float`` option), as ``float``; None passes when ``optional``."""
+def number(value: Any, option: str, *, optional: bool = False, positive: bool = False) -> Any:
+    """A real number (``type=float`` option) as ``float``, finite and > 0 if ``positive``; None if ``optional``."""
     if value is None and optional:
         return None
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise InputError(f"expected a number, got {value!r}", field=option)
-    return float(value)
+    x = float(value)
+    if positive and not (math.isfinite(x) and x > 0):
+        raise InputError(f"expected a finite number > 0, got {value}", field=option)
+    return x
 
 
 def text(value: Any, option: str, *, optional: bool = False) -> Any:

@@ -152,7 +152,7 @@ def handeye(
     _check.choice(method, METHODS, "--method")
     _check.choice(residual, RESIDUALS, "--residual", optional=True)
     _check.choice(robust, ROBUST_KERNELS, "--robust", optional=True)
-    robust_k = _check.number(robust_k, "--robust-k", optional=True)
+    robust_k = _check.number(robust_k, "--robust-k", optional=True, positive=True)
     for value, option in ((no_eiv, "--no-eiv"), (estimate_sigmas, "--estimate-sigmas"), (cross_check, "--cross-check")):
         _check.flag(value, option)
     _check.choice(init, sorted(LINEAR_METHODS), "--init")

@@ -206,7 +206,7 @@ def range_image(
     max_gap = _check.integer(max_gap, "--max-gap")
     smoothing = _check.number(smoothing, "--smoothing")
     window = _check.number(window, "--window")
-    iterations = _check.integer(iterations, "--iterations")
+    iterations = _check.integer(iterations, "--iterations", minimum=0)
     pyramid = _check.integer(pyramid, "--pyramid")
     noise_sigma = _check.number(noise_sigma, "--noise-sigma", optional=True)
     max_rel_std = _check.number(max_rel_std, "--max-rel-std")
