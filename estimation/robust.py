@@ -43,11 +43,17 @@ def check_width(k: float | None, *, field: str = "--robust-k") -> float | None:
     return kf
 
 
+def _width(kernel: str, k: float | None) -> float:
+    """The width to use: ``k`` checked, or the kernel's default when None."""
+    width = check_width(k, field="robust width")
+    return DEFAULT_WIDTH[kernel] if width is None else width
+
+
 def m_estimator(name: str, k: float | None = None) -> Any:
     """The gtsam ``noiseModel.mEstimator`` of kernel ``name`` with width ``k`` (its default when None)."""
     import gtsam
 
-    width = DEFAULT_WIDTH[check_kernel(name) or ""] if k is None else float(k)
+    width = _width(check_kernel(name) or "", k)
     me = gtsam.noiseModel.mEstimator
     return {"huber": me.Huber, "cauchy": me.Cauchy, "gemanmcclure": me.GemanMcClure, "tukey": me.Tukey}[name].Create(
         width
@@ -71,7 +77,7 @@ def casadi_cost(e2: Any, name: str | None, k: float | None = None) -> Any:
     kernel = check_kernel(name)
     if kernel is None:
         return 0.5 * e2
-    w = DEFAULT_WIDTH[kernel] if k is None else float(k)
+    w = _width(kernel, k)
     if kernel == "huber":
         return ca.if_else(e2 <= w * w, 0.5 * e2, w * ca.sqrt(e2 + 1e-300) - 0.5 * w * w, True)
     if kernel == "cauchy":

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import numbers
 import os
 from collections.abc import Collection
@@ -39,16 +38,13 @@ def integer(value: Any, option: str, *, optional: bool = False, minimum: int | N
     return n
 
 
-def number(value: Any, option: str, *, optional: bool = False, positive: bool = False) -> Any:
-    """A real number (``type=float`` option) as ``float``, finite and > 0 if ``positive``; None if ``optional``."""
+def number(value: Any, option: str, *, optional: bool = False) -> Any:
+    """A real number (``type=float`` option), as ``float``; None passes when ``optional``."""
     if value is None and optional:
         return None
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise InputError(f"expected a number, got {value!r}", field=option)
-    x = float(value)
-    if positive and not (math.isfinite(x) and x > 0):
-        raise InputError(f"expected a finite number > 0, got {value}", field=option)
-    return x
+    return float(value)
 
 
 def text(value: Any, option: str, *, optional: bool = False) -> Any:

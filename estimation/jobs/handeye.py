@@ -22,6 +22,7 @@ from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBU
 from calgraph.estimation.handeye.data import SETUPS, HandEyeData
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
+from calgraph.estimation.robust import check_width
 from calgraph.estimation.state.layout import frames_of, log_handeye
 from calgraph.estimation.state.store import SharedState
 
@@ -152,7 +153,7 @@ def handeye(
     _check.choice(method, METHODS, "--method")
     _check.choice(residual, RESIDUALS, "--residual", optional=True)
     _check.choice(robust, ROBUST_KERNELS, "--robust", optional=True)
-    robust_k = _check.number(robust_k, "--robust-k", optional=True, positive=True)
+    robust_k = check_width(_check.number(robust_k, "--robust-k", optional=True), field="--robust-k")
     for value, option in ((no_eiv, "--no-eiv"), (estimate_sigmas, "--estimate-sigmas"), (cross_check, "--cross-check")):
         _check.flag(value, option)
     _check.choice(init, sorted(LINEAR_METHODS), "--init")

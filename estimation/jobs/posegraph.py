@@ -30,6 +30,7 @@ from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
 from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, PoseGraph, solve_posegraph
 from calgraph.estimation.posegraph.init import init_fallback_warning
+from calgraph.estimation.robust import check_width
 from calgraph.estimation.state.layout import log_posegraph
 from calgraph.estimation.state.store import SharedState
 
@@ -261,7 +262,7 @@ def posegraph(
     _check.choice(optimizer, OPTIMIZERS, "--optimizer")
     _check.choice(init, INITIALISATIONS, "--init")
     _check.choice(robust, ROBUST_KERNELS, "--robust", optional=True)
-    robust_param = _check.number(robust_param, "--robust-param", optional=True, positive=True)
+    robust_param = check_width(_check.number(robust_param, "--robust-param", optional=True), field="--robust-param")
     _check.choice(weights, WEIGHTS, "--weights", optional=True)
     max_iterations = _check.integer(max_iterations, "--max-iterations", minimum=0)
     _check.text(write, "--write", optional=True)

@@ -51,3 +51,13 @@ def test_bad_names_and_widths_are_input_errors() -> None:
         with pytest.raises(InputError, match="finite number > 0"):
             check_width(bad)
     assert check_width(None) is None and check_width(2) == 2.0
+
+
+def test_the_kernels_refuse_a_bad_width_for_library_callers_too() -> None:
+    from calgraph.estimation.robust import m_estimator
+
+    for bad in (-1.0, 0.0, float("nan")):
+        with pytest.raises(InputError, match="finite number > 0"):
+            m_estimator("huber", bad)
+        with pytest.raises(InputError, match="finite number > 0"):
+            casadi_cost(ca.DM(1.0), "cauchy", bad)
