@@ -262,6 +262,35 @@ def _detect_folder(
     return detect_stations(items, cam, detect, progress, where=d)
 
 
+def _names(skipped: list[tuple[str, str]]) -> list[str]:
+    return [s for s, _ in skipped]
+
+
+def _image_session_data(
+    setup: str,
+    H: FloatArray,
+    C: FloatArray,
+    points: FloatArray,
+    pixels: FloatArray,
+    cam: CameraInfo,
+    sigmas: HandEyeSigmas | None,
+    source: str,
+) -> HandEyeData:
+    """The :class:`HandEyeData` of an image session (board corners as pixels, PnP board poses)."""
+    return HandEyeData(
+        setup=setup,
+        T_base_hand=H,
+        T_cam_target=C,
+        target_points=points,
+        pixels=pixels,
+        K=cam.K,
+        dist=cam.dist,
+        image_size=cam.image_size,
+        sigmas=HandEyeSigmas() if sigmas is None else sigmas,
+        source=source,
+    )
+
+
 def chessboard_session(
     detected: tuple[list[str], list[tuple[str, str]], FloatArray, FloatArray, list[str]],
     cam: CameraInfo,
@@ -275,17 +304,8 @@ def chessboard_session(
     stations, skipped, H, pix, detectors = detected
     px, C, mirrored, flipped, resid = canonicalise_board_orderings(H, pix, cam.K, cam.dist, board)
     rms = np.array([pnp_pose(board.points, p, cam.K, cam.dist)[1] for p in px])
-    data = HandEyeData(
-        setup=setup,
-        T_base_hand=H,
-        T_cam_target=C,
-        target_points=board.points,
-        pixels=px,
-        K=cam.K,
-        dist=cam.dist,
-        image_size=cam.image_size,
-        sigmas=HandEyeSigmas() if sigmas is None else sigmas,
-        source=f"{source} ({len(stations)} stations; skipped {[s for s, _ in skipped]})",
+    data = _image_session_data(
+        setup, H, C, board.points, px, cam, sigmas, f"{source} ({len(stations)} stations; skipped {_names(skipped)})"
     )
     return ImageSession(data, stations, skipped, rms, detectors, mirrored, flipped, np.rad2deg(resid))
 
@@ -305,17 +325,15 @@ def charuco_session(
     poses = [pnp_pose(pts, p, cam.K, cam.dist) for p in px]
     C = np.stack([c for c, _ in poses])
     resid = motion_angle_residuals(H, C)
-    data = HandEyeData(
-        setup=setup,
-        T_base_hand=H,
-        T_cam_target=C,
-        target_points=pts,
-        pixels=px,
-        K=cam.K,
-        dist=cam.dist,
-        image_size=cam.image_size,
-        sigmas=HandEyeSigmas() if sigmas is None else sigmas,
-        source=f"{source} (ChArUco {board}; {len(stations)} stations; skipped {[s for s, _ in skipped]})",
+    data = _image_session_data(
+        setup,
+        H,
+        C,
+        pts,
+        px,
+        cam,
+        sigmas,
+        f"{source} (ChArUco {board}; {len(stations)} stations; skipped {_names(skipped)})",
     )
     none = np.zeros(len(H), dtype=bool)
     return ImageSession(
