@@ -1,13 +1,15 @@
-"""Speed-up of 2 local workers over 1 for a fixed sweep, on local processes and on a Dask LocalCluster.
+"""Speed-up of 2 local workers over the in-process run, on local processes and on a Dask LocalCluster.
 
 Usage::
 
-    nice -n 10 /work/venv/bin/python benchmarks/batch.py [--quick] [--task NAME] [--reps R]
+    nice -n 10 python -m benchmarks.batch [--quick] [--task NAME] [--reps R] [--tasks N]
 
 Each configuration runs the same sweep (``calgraph.estimation.batch.run_sweep``) ``R`` times; times are medians.
-"total" is the wall time of the whole call (pool or cluster start-up included), "start-up" the median
-time to start and stop the same pool/cluster around one task of the sweep (imports included), and
-"speed-up" is the 1-worker time over the 2-worker time of the same executor, measured in the same run.
+"chunk" is the chunk size sent to a worker ("1": one task per submission, as before chunking; "auto": the
+adaptive default, about 0.25 s of work per chunk). "total" is the wall time of the whole call (pool or
+cluster start-up included), "start-up" the median time to start and stop the same pool/cluster around one
+task of the sweep (imports included); "rate vs in-process" is the in-process time over the configuration's
+time (total, and total less start-up), measured in the same run.
 Every configuration must produce the same records as the in-process run (checked). The load average
 is printed because the machine is shared: the ratios are only as good as the idle cores were.
 """
@@ -23,8 +25,8 @@ import time
 from calgraph.estimation import batch
 
 
-def sweep_spec(task: str, quick: bool) -> batch.SweepSpec:
-    n = 40 if quick else (300 if task == "handeye_trial" else 120)
+def sweep_spec(task: str, quick: bool, n_tasks: int | None = None) -> batch.SweepSpec:
+    n = n_tasks or (40 if quick else (600 if task == "handeye_trial" else 120))
     if task == "handeye_trial":
         return batch.parse_spec(
             {
@@ -60,27 +62,36 @@ def main() -> None:
         "--task", default="handeye_trial", choices=["handeye_trial", "linear_fit"], help="task of batch.TASKS to sweep"
     )
     ap.add_argument("--reps", type=int, default=None, help="repetitions per configuration (default 3, quick 2)")
+    ap.add_argument("--tasks", type=int, default=None, help="tasks in the sweep (default 600 hand/eye, 120 line fit)")
     args = ap.parse_args()
     reps = args.reps or (2 if args.quick else 3)
-    spec = sweep_spec(args.task, args.quick)
-    configs = [("inprocess", 1), ("processes", 1), ("processes", 2), ("dask", 1), ("dask", 2)]
+    spec = sweep_spec(args.task, args.quick, args.tasks)
+    configs: list[tuple[str, int, int | None]] = [
+        ("inprocess", 1, None),
+        ("processes", 1, None),
+        ("processes", 2, 1),
+        ("processes", 2, None),
+        ("dask", 1, None),
+        ("dask", 2, 1),
+        ("dask", 2, None),
+    ]
     load0 = os.getloadavg()
     ref = batch.run_sweep(spec)
     first = batch.expand(spec)[0]
     ref_records = batch.comparable(ref.records)
     serial_task_s = statistics.median(r["time_s"] for r in ref.records)
-    totals: dict[tuple[str, int], list[float]] = {c: [] for c in configs}
-    starts: dict[tuple[str, int], list[float]] = {c: [] for c in configs}
-    task_s: dict[tuple[str, int], list[float]] = {c: [] for c in configs}
+    totals: dict[tuple[str, int, int | None], list[float]] = {c: [] for c in configs}
+    starts: dict[tuple[str, int, int | None], list[float]] = {c: [] for c in configs}
+    task_s: dict[tuple[str, int, int | None], list[float]] = {c: [] for c in configs}
     for _ in range(reps):
-        for ex, w in configs:
+        for ex, w, chunk in configs:
             t0 = time.perf_counter()
-            rep = batch.run_sweep(spec, executor=ex, workers=w)
-            totals[(ex, w)].append(time.perf_counter() - t0)
-            task_s[(ex, w)] += [r["time_s"] for r in rep.records]
+            rep = batch.run_sweep(spec, executor=ex, workers=w, chunk_size=chunk)
+            totals[(ex, w, chunk)].append(time.perf_counter() - t0)
+            task_s[(ex, w, chunk)] += [r["time_s"] for r in rep.records]
             if batch.comparable(rep.records) != ref_records:
                 raise SystemExit(f"{ex} x{w} gave different records than in-process")
-            starts[(ex, w)].append(startup_time(ex, w, first) if ex != "inprocess" else 0.0)
+            starts[(ex, w, chunk)].append(startup_time(ex, w, first) if ex != "inprocess" else 0.0)
     load1 = os.getloadavg()
 
     med = {c: statistics.median(v) for c, v in totals.items()}
@@ -91,17 +102,17 @@ def main() -> None:
         f"load average {load0[0]:.2f} before, {load1[0]:.2f} after\n"
     )
     print(
-        "| executor | workers | total s (median) | start-up s | total - start-up s | median task ms | "
-        "speed-up vs 1 worker (total) | speed-up (excl. start-up) |"
+        "| executor | workers | chunk | total s (median) | start-up s | total - start-up s | median task ms | "
+        "rate vs in-process (total) | rate vs in-process (excl. start-up) |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for ex, w in configs:
-        one = (ex, 1)
-        sp = med[one] / med[(ex, w)]
-        sp_ex = (med[one] - st[one]) / max(med[(ex, w)] - st[(ex, w)], 1e-9)
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    base = med[configs[0]]
+    for c in configs:
+        ex, w, chunk = c
         print(
-            f"| {ex} | {w} | {med[(ex, w)]:.2f} | {st[(ex, w)]:.2f} | {med[(ex, w)] - st[(ex, w)]:.2f} | "
-            f"{1e3 * statistics.median(task_s[(ex, w)]):.1f} | {sp:.2f} | {sp_ex:.2f} |"
+            f"| {ex} | {w} | {'auto' if chunk is None else chunk} | {med[c]:.2f} | {st[c]:.2f} | "
+            f"{med[c] - st[c]:.2f} | {1e3 * statistics.median(task_s[c]):.1f} | {base / med[c]:.2f} | "
+            f"{base / max(med[c] - st[c], 1e-9):.2f} |"
         )
     serial = sum(r["time_s"] for r in ref.records)
     print(

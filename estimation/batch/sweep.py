@@ -44,6 +44,7 @@ def run_sweep(
     workers: int = 1,
     scheduler: str | None = None,
     processes: bool = True,
+    chunk_size: int | None = None,
     progress: bool = False,
     on_record: Callable[[dict[str, Any]], None] | None = None,
     task_fn: Callable[[Task], dict[str, Any]] = run_task,
@@ -61,6 +62,12 @@ def run_sweep(
         ``"inprocess"``, ``"processes"`` (``workers`` processes) or ``"dask"`` (a LocalCluster of
         ``workers`` single-threaded workers on 127.0.0.1, as processes unless ``processes=False``,
         or the cluster at ``scheduler``).
+    chunk_size
+        Tasks per chunk sent to a worker of ``processes`` or ``dask`` (``None``: adaptive, about 0.25 s
+        of work per chunk from the median task time so far; short tasks would otherwise spend more
+        time being scheduled than running). A task lost with a dying worker is run again, alone on a
+        worker; one lost :data:`~calgraph.estimation.batch.executors.MAX_LOSSES` times is recorded as a
+        ``WorkerDied`` error. No worker outlives the call, also when it is interrupted.
     progress
         Show a tqdm bar on stderr (counts, failures, ETA).
     on_record
@@ -117,15 +124,16 @@ def run_sweep(
             smoothing=0.1,
         )
         bar.set_postfix(failed=n_failed_before, refresh=False)
+    stream: Iterable[dict[str, Any]] = ()
     try:
         if not todo:
-            stream: Iterable[dict[str, Any]] = ()
+            pass
         elif executor == "inprocess":
             stream = _iter_inprocess(todo, task_fn)
         elif executor == "processes":
-            stream = _iter_processes(todo, task_fn, workers)
+            stream = _iter_processes(todo, task_fn, workers, chunk_size)
         else:
-            stream = _iter_dask(todo, task_fn, workers, scheduler, processes)
+            stream = _iter_dask(todo, task_fn, workers, scheduler, processes, chunk_size)
         for rec in stream:
             if writer is not None:
                 writer.write(rec)
@@ -139,6 +147,9 @@ def run_sweep(
             if on_record is not None:
                 on_record(rec)
     finally:
+        close = getattr(stream, "close", None)
+        if close is not None:  # stop the workers now, also when the loop body was interrupted
+            close()
         if bar is not None:
             bar.close()
         if writer is not None:
@@ -164,6 +175,7 @@ def map_tasks(
     executor: str = "inprocess",
     workers: int = 1,
     scheduler: str | None = None,
+    chunk_size: int | None = None,
     progress: bool = False,
     results: str | os.PathLike[str] | None = None,
     resume: bool = False,
@@ -203,6 +215,7 @@ def map_tasks(
         executor=executor,
         workers=workers,
         scheduler=scheduler,
+        chunk_size=chunk_size,
         progress=progress,
         on_record=on_record,
     )

@@ -32,6 +32,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use this existing Dask cluster")
     p.add_argument("--threads", action="store_true", help="dask LocalCluster workers as threads, not processes")
+    p.add_argument(
+        "--chunk-size",
+        type=int,
+        metavar="N",
+        help="tasks per chunk sent to a worker (default: adaptive, about 0.25 s of work per chunk)",
+    )
     p.add_argument("--results", metavar="OUT.jsonl", help="results file (default: SPEC's name with .jsonl)")
     p.add_argument("--resume", action="store_true", help="skip the tasks already in the results file")
     p.add_argument("--summary", action="store_true", help="also print the median/p90 table of the results")

@@ -34,6 +34,7 @@ def batch(
     workers: int | None = None,
     scheduler: str | None = None,
     threads: bool = False,
+    chunk_size: int | None = None,
     results: str | None = None,
     resume: bool = False,
     summary: bool = False,
@@ -47,7 +48,8 @@ def batch(
 
     ``executor`` (default: inprocess; processes with ``workers`` > 1; dask with ``scheduler``),
     ``workers`` (local processes, default 1, or 2 for processes/dask), ``scheduler`` (an existing Dask
-    cluster, tcp://HOST:PORT), ``threads`` (LocalCluster workers as threads), ``results`` (the JSON-lines
+    cluster, tcp://HOST:PORT), ``threads`` (LocalCluster workers as threads), ``chunk_size`` (tasks per
+    chunk sent to a worker; default adaptive, about 0.25 s of work per chunk), ``results`` (the JSON-lines
     file, default SPEC's name with .jsonl), ``resume`` (skip tasks already done), ``summary`` (add the
     median/p90 table), ``max_tasks`` (the cap on the spec's task count, checked before anything is
     expanded; default :data:`calgraph.estimation.batch.spec.MAX_TASKS`). A progress bar is shown
@@ -57,6 +59,9 @@ def batch(
     _check.choice(executor, sweeps.EXECUTORS, "--executor", optional=True)
     workers = _check.integer(workers, "--workers", optional=True)
     max_tasks = _check.integer(max_tasks, "--max-tasks", optional=True)
+    chunk_size = _check.integer(chunk_size, "--chunk-size", optional=True)
+    if chunk_size is not None and chunk_size < 1:
+        raise InputError(f"expected an integer >= 1, got {chunk_size}", field="--chunk-size")
     if max_tasks is not None and max_tasks < 1:
         raise InputError(f"expected an integer >= 1, got {max_tasks}", field="--max-tasks")
     _check.text(scheduler, "--scheduler", optional=True)
@@ -81,6 +86,7 @@ def batch(
         workers=n_workers,
         scheduler=scheduler,
         processes=not threads,
+        chunk_size=chunk_size,
         progress=not ctx.quiet,
     )
     out: dict[str, Any] = {
