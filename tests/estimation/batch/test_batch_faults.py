@@ -109,16 +109,21 @@ def _batch_cli(spec: Path, results: Path, *extra: str) -> subprocess.Popen[str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize(
+    ("executor", "sig", "code"),
+    [("processes", signal.SIGINT, 130), ("processes", signal.SIGTERM, 143), ("dask", signal.SIGTERM, 143)],
+)
 def test_a_signal_stops_a_sweep_with_no_worker_left_and_resume_completes_it(
-    tmp_path: Path, sig: signal.Signals, code: int
+    tmp_path: Path, executor: str, sig: signal.Signals, code: int
 ) -> None:
+    if executor == "dask":
+        pytest.importorskip("dask.distributed")
     spec = tmp_path / "sleepy.json"
     spec.write_text(
         json.dumps({"job": "batch_helpers:sleepy", "params": {"sleep_s": 0.2}, "seeds": {"start": 0, "count": 30}})
     )
     results = tmp_path / "sleepy.jsonl"
-    proc = _batch_cli(spec, results, "--executor", "processes", "--workers", "2")
+    proc = _batch_cli(spec, results, "--executor", executor, "--workers", "2")
     parent = psutil.Process(proc.pid)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # wait for a few records, so the workers are busy
