@@ -54,6 +54,7 @@ from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import check_keys, load_json, write_atomic
 from calgraph.estimation.geometry import as_transform
 from calgraph.estimation.handeye.data import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
+from calgraph.estimation.schemas import validate_json
 
 __all__ = ["MIN_STATIONS", "load_handeye_json", "save_handeye_json", "handeye_from_dict", "handeye_to_dict"]
 
@@ -181,6 +182,7 @@ def handeye_from_dict(obj: Any, path: str | os.PathLike[str] | None = None) -> H
 
     ``path`` is only used in error messages.
     """
+    validate_json(obj, "handeye", path)
     ctx = _Ctx(None if path is None else str(path))
     if not isinstance(obj, dict):
         raise ctx.error(f"expected a JSON object at the top level, got {type(obj).__name__}")

@@ -29,6 +29,7 @@ from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import check_keys, load_json, write_atomic
 from calgraph.estimation.geometry import StereoParams, as_transform
 from calgraph.estimation.mapmerge.localmap import FloatArray, LocalMap, MapPair, is_planar
+from calgraph.estimation.schemas import validate_json
 
 __all__ = [
     "parse_map",
@@ -158,6 +159,7 @@ def read_mapmerge_json(path: str | os.PathLike[str]) -> MapPair:
     """
     p = str(path)
     doc = load_json(p, what="map file")
+    validate_json(doc, "mapmerge", p)
     if not isinstance(doc, dict):
         raise InputError(f"expected a JSON object at the top level, got {type(doc).__name__}", path=p)
     check_keys(

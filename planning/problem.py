@@ -36,6 +36,7 @@ from shapely.geometry import Polygon
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import check_keys, load_json
+from calgraph.estimation.schemas import validate_json
 from calgraph.planning.geometry import ObstacleMap, as_polygon, as_polygons, boundary_wall, inflate, strictly_inside
 
 __all__ = [
@@ -244,6 +245,7 @@ class PlanResult:
 
 def problem_from_dict(d: Any, *, path: str | None = None, source: str = "") -> StaticProblem | MovingProblem:
     """Parse the JSON schema of the module docstring; strict (unknown keys are errors)."""
+    validate_json(d, "planning_problem", path)
     if not isinstance(d, dict):
         raise InputError("expected a JSON object at top level", path=path)
     # A speed key makes the problem a moving one, so the top level accepts the moving keys.

@@ -143,6 +143,8 @@ def test_wheel_installs_next_to_hugging_face_datasets(tmp_path):
         assert must in names, must
     examples = sorted(p.name for p in (REPO / "datasets" / "examples").glob("*.json"))
     assert examples and all(f"calgraph/datasets/examples/{e}" in names for e in examples)
+    schemas = sorted(p.name for p in (REPO / "datasets" / "schemas").glob("*.schema.json"))
+    assert schemas and all(f"calgraph/datasets/schemas/{s}" in names for s in schemas)
     entry_points = zipfile.ZipFile(wheel).read(f"calgraph-{version}.dist-info/entry_points.txt").decode()
     assert "calgraph = calgraph.estimation.cli:run_cli" in entry_points
 

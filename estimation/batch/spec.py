@@ -13,6 +13,7 @@ from typing import Any
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.files import check_keys, check_nesting, load_json, read_text
+from calgraph.estimation.schemas import validate_json
 
 __all__ = [
     "MAX_SPEC_ALIASES",
@@ -177,6 +178,8 @@ def parse_spec(raw: Any, *, path: str | None = None, max_tasks: int = MAX_TASKS)
     The number of tasks is checked against ``max_tasks`` before the seeds are listed or anything is
     expanded, so ``seeds: {count: 10000000}`` fails at once.
     """
+
+    validate_json(raw, "batch_spec", path)
 
     def bad(message: str, fld: str | None = None) -> InputError:
         return InputError(message, path=path, field=fld)
