@@ -142,7 +142,7 @@ def build_parser(
     parser.add_argument("--version", action="version", version=f"calgraph {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, mod in modules.items():
-        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP, epilog=getattr(mod, "FORMATS_DOC", None))
         if command is None or name == command:
             mod.add_arguments(p)
         common = p.add_argument_group("common options")

@@ -8,6 +8,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "run a sweep spec (YAML/JSON) as independent tasks, in-process, in local processes or on Dask"
+FORMATS_DOC = "input and output formats: docs/formats.md#batch-spec and #batch-results-jsonl"
 RECORDS = False
 SEEDED = False
 #: the results file is written (appended to) by the run

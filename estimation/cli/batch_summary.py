@@ -8,6 +8,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "summarise a batch results file: markdown tables (median, p90 per group) and PNG plots"
+FORMATS_DOC = "input format: docs/formats.md#batch-results-jsonl"
 RECORDS = False
 SEEDED = False
 

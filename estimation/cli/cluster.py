@@ -8,6 +8,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "cluster a point set: the mountain method (Yager & Filev), subtractive clustering, or FCM"
+FORMATS_DOC = "input format: docs/formats.md#cluster-points-csv"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -8,6 +8,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "list the registered datasets (real files located at run time, and seeded generators)"
+FORMATS_DOC = "output: docs/formats.md#json-outputs"
 RECORDS = False
 SEEDED = False
 

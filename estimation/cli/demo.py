@@ -8,6 +8,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "end-to-end demo: hand/eye, range from flow, clustering, map merge, pose graph, planning (seeded, synthetic)"
+FORMATS_DOC = "output: docs/formats.md#json-outputs (the stages of --json)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

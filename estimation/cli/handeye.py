@@ -10,6 +10,9 @@ import numpy as np
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "hand/eye calibration: one-stage factor graph with observability check, covariance and residuals"
+FORMATS_DOC = (
+    "input formats: docs/formats.md#handeye-json (also #easy_handeye2-samples, #hand-pose-files-and-camera_info)"
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -8,6 +8,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "merge two adjacent stereo maps: common points in the overlapping view field, T_a_b as a factor graph"
+FORMATS_DOC = "input format: docs/formats.md#map-integration-json"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

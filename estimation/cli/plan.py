@@ -8,6 +8,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "plan a shortest path among polygons (vstar, vgraph, astar) or an earliest arrival among moving ones (estar)"
+FORMATS_DOC = "input format: docs/formats.md#planning-problem-json"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -9,6 +9,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "optimise a pose graph (g2o/TORO) with gtsam: LM/GN/Dogleg/iSAM2, robust kernels, GNC, certification"
+FORMATS_DOC = "input formats: docs/formats.md#pose-graphs-g2o-and-toro"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

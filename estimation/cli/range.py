@@ -8,6 +8,7 @@ from typing import Any
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "range image from image flow with known camera motion (closed form of Raviv & Albus 1992)"
+FORMATS_DOC = "input format: docs/formats.md#range-input-npz"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
