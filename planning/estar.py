@@ -300,6 +300,9 @@ def plan_moving(
 ) -> PlanResult:
     """E*GRAPH: earliest arrival at ``problem.goal`` among moving obstacles; path rows are ``[x, y, t]``.
 
+    The boundary's wall is a static obstacle. Paths have no two equal rows; a start on the goal
+    gives the one-row path.
+
     Parameters
     ----------
     wait_durations_s
@@ -318,11 +321,12 @@ def plan_moving(
     horizon_s
         Latest arrival considered (default 20 x straight-line time + 60 s).
 
-    Raises :class:`InputError` for a non-positive speed, a start or goal outside
-    ``problem.boundary`` (or within the robot radius of it), or a start inside an
-    obstacle at time 0 (or a goal inside a static obstacle). The boundary's wall
-    is a static obstacle. Paths have no two equal rows; a start on the goal gives
-    the one-row path.
+    Raises
+    ------
+    InputError
+        For a non-positive speed, a start or goal outside ``problem.boundary`` (or within the
+        robot radius of it), or a start inside an obstacle at time 0 (or a goal inside a static
+        obstacle).
     """
     speeds = np.array(sorted(set(problem.speeds)), dtype=float)
     if len(speeds) == 0 or not np.all(np.isfinite(speeds)) or np.any(speeds <= 0):
