@@ -5,6 +5,10 @@ site_description: Optimisation-centric calibration and estimation for robotics, 
 docs_dir: docs
 site_dir: site
 strict: true
+hooks:
+  - docs/api/hooks.py
+exclude_docs: |
+  api/hooks.py
 theme:
   name: mkdocs
   navigation_depth: 3
@@ -25,6 +29,7 @@ nav:
       - Perception: api/perception.md
       - Datasets: api/datasets.md
       - State, recordings, jobs: api/state.md
+      - Geometry, robust kernels: api/geometry.md
       - Errors, files, schemas: api/errors.md
 validation:
   omitted_files: warn
