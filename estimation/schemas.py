@@ -20,6 +20,7 @@ imported on first use (it is not needed to start the command line).
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 from functools import cache
@@ -38,6 +39,9 @@ SCHEMAS: dict[str, str] = {
     "planning_problem": "planning problem, static or moving (calgraph plan --input)",
     "batch_spec": "sweep spec, YAML or JSON (calgraph batch SPEC)",
 }
+
+#: errors collected before the one to report is chosen
+MAX_ERRORS = 1000
 
 _TYPES = {
     "object": "a JSON object",
@@ -91,9 +95,10 @@ def validate_json(data: Any, schema_name: str, path: str | os.PathLike[str] | No
     InputError
         Naming the file, the field's JSON path (``hand_poses[3]``) and what was expected. Unknown
         keys come first (with the keys accepted there), then the error nearest the top of the
-        document.
+        document (among the first :data:`MAX_ERRORS` found).
     """
-    errors = list(_validator(schema_name).iter_errors(data))
+    # at most MAX_ERRORS are looked at: a huge document with a bad value in every entry costs no more
+    errors = list(itertools.islice(_validator(schema_name).iter_errors(data), MAX_ERRORS))
     if not errors:
         return
     raise _input_error(_first(errors), None if path is None else str(path))

@@ -10,6 +10,7 @@ import os
 import re
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -239,15 +240,20 @@ def check_batch_results(tmp_path: Path, text: str) -> None:
     assert [r["seed"] for r in records] == [0, 1]
 
 
-def check_plan_json_output(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str] | None = None) -> None:
+def _run_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str] | None, *argv: str) -> dict[str, Any]:
     from calgraph.estimation.cli import main
 
-    problem = _write(tmp_path, "problem.json", examples()["plan-static"][1])
     assert capsys is not None
     capsys.readouterr()
-    code = main(["plan", "--input", str(problem), "--json", "--quiet", "--out", str(tmp_path / "plan.rrd")])
+    code = main([*argv, "--json", "--quiet", "--out", str(tmp_path / "out.rrd")])
     out = json.loads(capsys.readouterr().out)
-    assert code == 0
+    assert code == 0, out
+    return out
+
+
+def check_plan_json_output(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str] | None = None) -> None:
+    problem = _write(tmp_path, "problem.json", examples()["plan-static"][1])
+    out = _run_cli(tmp_path, capsys, "plan", "--input", str(problem))
     shown = json.loads(text)
     assert {k: out[k] for k in shown} == shown
     path = np.asarray(out["path"])
@@ -255,6 +261,14 @@ def check_plan_json_output(tmp_path: Path, text: str, capsys: pytest.CaptureFixt
     np.testing.assert_array_equal(path[-1], [8, 0])
     assert out["length"] == pytest.approx(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     assert out["length"] > 8  # it has to go round the obstacle that blocks the straight line
+
+
+def check_posegraph_json_output(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str] | None = None) -> None:
+    graph = _write(tmp_path, "g.g2o", examples()["g2o-se2"][1])
+    out = _run_cli(tmp_path, capsys, "posegraph", "--input", str(graph))
+    shown = json.loads(text)
+    assert {k: out[k] for k in shown} == shown
+    assert out["final_cost"] < 1e-20  # consistent measurements: zero cost at the optimum
 
 
 CHECKS: dict[str, Callable[..., None]] = {
@@ -277,6 +291,7 @@ CHECKS: dict[str, Callable[..., None]] = {
     "batch-spec-json": check_batch_spec_json,
     "batch-results": check_batch_results,
     "plan-json-output": check_plan_json_output,
+    "posegraph-json-output": check_posegraph_json_output,
 }
 
 
@@ -287,8 +302,8 @@ def test_every_example_has_a_check_and_every_check_an_example() -> None:
 @pytest.mark.parametrize("name", sorted(CHECKS))
 def test_example_reads_as_documented(name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _, text = examples()[name]
-    if name == "plan-json-output":
-        check_plan_json_output(tmp_path, text, capsys)
+    if name.endswith("-json-output"):
+        CHECKS[name](tmp_path, text, capsys)
     else:
         CHECKS[name](tmp_path, text)
 
