@@ -15,7 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from calgraph.estimation.jobs.plan import ALGORITHMS, JOINS
 
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--input", metavar="FILE.json", help="problem file (schema in planning/problem.py)")
+    src.add_argument("--input", metavar="FILE.json", help="problem file (docs/formats.md#planning-problem-json)")
     src.add_argument(
         "--dataset",
         default="planning_static",
