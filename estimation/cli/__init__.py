@@ -54,6 +54,7 @@ COMMANDS: dict[str, str] = {
     "range": "calgraph.estimation.cli.range",
     "cluster": "calgraph.estimation.cli.cluster",
     "handeye": "calgraph.estimation.cli.handeye",
+    "handeye-plan": "calgraph.estimation.cli.handeye_plan",
     "posegraph": "calgraph.estimation.cli.posegraph",
     "plan": "calgraph.estimation.cli.plan",
     "batch": "calgraph.estimation.cli.batch",

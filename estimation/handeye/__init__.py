@@ -12,6 +12,7 @@
 - :mod:`.time_offset`: time alignment of pose streams (SLERP interpolation, association, clock offset).
 - :mod:`.images`: a session from an image folder, a hand-poses file and camera info (:func:`session_from_images`).
 - :mod:`.trials`: the hand/eye Monte Carlo trial of the batch registry.
+- :mod:`.planning`: next-best stations on a robot (URDF, joint limits, board in view): :func:`plan_stations`.
 
 Importing this package is cheap: the names below are loaded from their module on first use (the
 graph modules import gtsam, :mod:`.casadi` imports casadi, :mod:`.opencv` imports cv2 when called).
@@ -71,6 +72,7 @@ if TYPE_CHECKING:
         to_opencv_hand_eye,
         to_opencv_robot_world,
     )
+    from calgraph.estimation.handeye.planning import Robot, StationPlan, load_robot, plan_stations
     from calgraph.estimation.handeye.residuals import (
         RESIDUALS,
         pose_residual,
@@ -134,6 +136,7 @@ _MODULES: dict[str, tuple[str, ...]] = {
     "time_offset": ("associate_streams", "estimate_time_offset", "interpolate_poses"),
     "trials": ("handeye_trial",),
     "images": ("IMAGE_SUFFIXES", "parse_board", "session_from_images"),
+    "planning": ("Robot", "StationPlan", "load_robot", "plan_stations"),
 }
 _HOME = {name: module for module, names in _MODULES.items() for name in names}
 
@@ -197,6 +200,10 @@ __all__ = [
     "IMAGE_SUFFIXES",
     "parse_board",
     "session_from_images",
+    "Robot",
+    "StationPlan",
+    "load_robot",
+    "plan_stations",
 ]
 
 

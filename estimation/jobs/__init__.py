@@ -11,6 +11,7 @@ prints, without the run's envelope (``command``, ``seed``, ``time_s``, ``recordi
 - ``range``          :func:`~calgraph.estimation.jobs.range.range_image`, range from image flow
 - ``cluster``        :func:`~calgraph.estimation.jobs.cluster.cluster`, mountain / subtractive / FCM
 - ``handeye``        :func:`~calgraph.estimation.jobs.handeye.handeye`, hand/eye calibration
+- ``handeye_plan``   :func:`~calgraph.estimation.jobs.handeye_plan.handeye_plan`, next-best hand/eye stations
 - ``posegraph``      :func:`~calgraph.estimation.jobs.posegraph.posegraph`, optimise and certify a pose graph
 - ``plan``           :func:`~calgraph.estimation.jobs.plan.plan` (and ``solve``), V*GRAPH / E*GRAPH
 - ``mapmerge``       :func:`~calgraph.estimation.jobs.mapmerge.mapmerge`, merge two local maps
@@ -38,6 +39,7 @@ JOBS: dict[str, str] = {
     "range": "calgraph.estimation.jobs.range:range_image",
     "cluster": "calgraph.estimation.jobs.cluster:cluster",
     "handeye": "calgraph.estimation.jobs.handeye:handeye",
+    "handeye-plan": "calgraph.estimation.jobs.handeye_plan:handeye_plan",
     "posegraph": "calgraph.estimation.jobs.posegraph:posegraph",
     "plan": "calgraph.estimation.jobs.plan:plan",
     "batch": "calgraph.estimation.jobs.batch:batch",

@@ -39,6 +39,7 @@ if TYPE_CHECKING:
     from calgraph.estimation.demo import DemoResult
     from calgraph.estimation.handeye import HandEyeResult
     from calgraph.estimation.handeye.data import HandEyeData
+    from calgraph.estimation.handeye.planning import StationPlan
     from calgraph.estimation.mapmerge import LocalMap, MergeResult
     from calgraph.estimation.posegraph import PoseGraph, PoseGraphSolution
     from calgraph.perception.flow_range import RangeResult
@@ -51,6 +52,7 @@ __all__ = [
     "frames_of",
     "handeye_summary_markdown",
     "log_handeye",
+    "log_handeye_plan",
     "log_range",
     "log_clusters",
     "log_mapmerge",
@@ -95,6 +97,11 @@ VIEWS: dict[str, list[View]] = {
         View("3d", "calibration", "hand/eye"),
         View("series", "calibration/residuals", "station residuals"),
         View("text", "calibration/summary", "summary"),
+    ],
+    "handeye-plan": [
+        View("3d", "calibration/plan", "proposed stations"),
+        View("series", "calibration/plan/sigma", "predicted 1-sigma of X"),
+        View("text", "calibration/plan/summary", "summary"),
     ],
     "posegraph": [
         View("3d", "posegraph", name="pose graph"),
@@ -158,6 +165,59 @@ def log_handeye(state: SharedState, data: HandEyeData, result: HandEyeResult, pr
         for key, value in result.station_residuals[i].items():
             state.scalar(f"{prefix}/residuals/{key}", value)
     state.text(f"{prefix}/summary", handeye_summary_markdown(data, result))
+
+
+def log_handeye_plan(
+    state: SharedState,
+    plan: StationPlan,
+    board_points: ArrayLike,
+    K: ArrayLike,
+    image_size: tuple[int, int],
+    session_hands: ArrayLike | None = None,
+    prefix: str = "calibration/plan",
+) -> None:
+    """Write proposed stations into the shared state.
+
+    Entities: ``{prefix}/base`` the robot base; ``{prefix}/base/board`` the board (Y, eye-in-hand)
+    with its corners; ``{prefix}/base/session`` the recorded hand poses (grey path);
+    ``{prefix}/base/hand`` the proposed hand pose per station on the ``step`` timeline (1-based,
+    0 is the session) with the camera frustum under ``hand/X/camera``; the predicted 1-sigma of X
+    (largest axis, deg and mm) as Scalars under ``{prefix}/sigma``; a summary text.
+    """
+    base = f"{prefix}/base"
+    K_ = np.asarray(K, dtype=float)
+    state.set_time(step=0)
+    state.pose(base, np.eye(4), parent="world", axis_length_m=0.2)
+    pts = np.asarray(board_points, dtype=float)
+    if plan.setup == "eye_in_hand":
+        state.pose(f"{base}/board", plan.Y, parent=base, axis_length_m=0.05)
+        state.points(f"{base}/board/points", pts, radii_m=0.003)
+    H = None if session_hands is None else np.asarray(session_hands, dtype=float)
+    if H is not None and len(H):
+        state.strips(f"{base}/session", [H[:, :3, 3]], radius_m=0.002, colors=_GREY)
+    state.scalar(f"{prefix}/sigma/rot_deg", float(np.max(plan.sigma_rot_deg_before)))
+    state.scalar(f"{prefix}/sigma/trans_mm", float(1e3 * np.max(plan.sigma_trans_m_before)))
+    state.strips(f"{base}/proposed_path", [plan.T_base_hand[:, :3, 3]], radius_m=0.002, colors=_ORANGE)
+    for i, H_i in enumerate(plan.T_base_hand):
+        state.set_time(step=i + 1)
+        state.pose(f"{base}/hand", H_i, parent=base, axis_length_m=0.08)
+        if plan.setup == "eye_in_hand":
+            state.pose(f"{base}/hand/X", plan.X, parent=f"{base}/hand", axis_length_m=0.03)
+            state.write(Camera(f"{base}/hand/X/camera", K_, int(image_size[0]), int(image_size[1]), np.eye(4)))
+        state.scalar(f"{prefix}/sigma/rot_deg", float(np.max(plan.sigma_rot_deg_after[i])))
+        state.scalar(f"{prefix}/sigma/trans_mm", float(1e3 * np.max(plan.sigma_trans_m_after[i])))
+    lines = [
+        f"### Proposed stations ({plan.setup}, criterion {plan.criterion}, {len(plan.gains)} of "
+        f"{plan.n_candidates} feasible candidates)",
+        f"1-sigma of X now: rot {np.round(plan.sigma_rot_deg_before, 4).tolist()} deg, "
+        f"trans {np.round(1e3 * plan.sigma_trans_m_before, 3).tolist()} mm",
+    ]
+    for i in range(len(plan.gains)):
+        lines.append(
+            f"after station {i + 1}: rot {np.round(plan.sigma_rot_deg_after[i], 4).tolist()} deg, "
+            f"trans {np.round(1e3 * plan.sigma_trans_m_after[i], 3).tolist()} mm"
+        )
+    state.text(f"{prefix}/summary", "\n\n".join(lines))
 
 
 def handeye_summary_markdown(data: HandEyeData, result: HandEyeResult) -> str:
