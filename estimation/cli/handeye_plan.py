@@ -55,6 +55,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--max-tilt-deg", type=float, default=50.0, help="largest angle optical axis / board normal (default 50)"
     )
     p.add_argument(
+        "--floor-z",
+        type=float,
+        default=None,
+        metavar="M",
+        help="keep the arm and the camera above this height in the base frame (e.g. 0 for the table it stands on)",
+    )
+    p.add_argument(
         "--write", metavar="FILE.json", default="handeye_plan.json", help="proposal file (default handeye_plan.json)"
     )
 

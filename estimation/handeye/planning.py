@@ -58,6 +58,7 @@ __all__ = [
     "StationCheck",
     "check_station",
     "sample_candidates",
+    "inverse_kinematics",
     "station_information",
     "session_information",
     "x_covariance",
@@ -292,7 +293,9 @@ class Candidates:
         return Candidates(self.q[i], self.T_base_hand[i], self.tilt_deg[i], self.tried)
 
 
-def _ik(robot: Robot, T: FloatArray, q0: FloatArray, *, tol: float = 1e-9, max_iter: int = 100) -> FloatArray | None:
+def inverse_kinematics(
+    robot: Robot, T: FloatArray, q0: FloatArray, *, tol: float = 1e-9, max_iter: int = 100
+) -> FloatArray | None:
     """Joints reaching hand pose ``T`` (damped least squares on ``log6(FK^-1 T)``, chain joints only), or None."""
     import pinocchio as pin
 
@@ -383,7 +386,7 @@ def sample_candidates(
             H = Y @ V @ invert_transform(X) if setup == "eye_in_hand" else X @ C @ invert_transform(Y)
             q0 = robot.q_rest.copy()
             q0[cols] = rng.uniform(lo[cols], hi[cols])
-            found = _ik(robot, H, q0)
+            found = inverse_kinematics(robot, H, q0)
             if found is None:
                 continue
             q = found

@@ -99,6 +99,7 @@ def handeye_plan(
     residual: str | None = None,
     candidates: int = 300,
     max_tilt_deg: float = 50.0,
+    floor_z: float | None = None,
     write: str = "handeye_plan.json",
     seed: int = 0,
     state: SharedState | None = None,
@@ -118,7 +119,8 @@ def handeye_plan(
     when the session leaves X unobservable, or as X when planning from scratch); ``k``,
     ``criterion`` (D or E), ``residual`` (the estimator's residual the information is for),
     ``candidates`` (feasible stations sampled), ``max_tilt_deg`` (largest angle between optical
-    axis and board normal), ``write`` (the proposal's JSON file, written atomically).
+    axis and board normal), ``floor_z`` (keep every joint, the hand and the camera above this
+    height in the base frame, metres), ``write`` (the proposal's JSON file, written atomically).
     """
     for given, option in (
         (input, "--input"),
@@ -143,6 +145,9 @@ def handeye_plan(
     max_tilt_deg = _check.number(max_tilt_deg, "--max-tilt-deg")
     if not 0.0 < max_tilt_deg < 90.0:
         raise InputError(f"expected an angle in (0, 90) degrees, got {max_tilt_deg}", field="--max-tilt-deg")
+    floor_z = _check.number(floor_z, "--floor-z", optional=True)
+    if floor_z is not None and not np.isfinite(floor_z):
+        raise InputError(f"expected a finite height in metres, got {floor_z}", field="--floor-z")
     seed = _check.integer(seed, "--seed")
     ctx = RunContext.make(seed, state, log, progress)
 
@@ -187,6 +192,7 @@ def handeye_plan(
         board_points=board_points,
         n_candidates=candidates,
         max_tilt_deg=max_tilt_deg,
+        floor_z=floor_z,
         seed=ctx.seed,
     )
     if plan.degenerate_session:

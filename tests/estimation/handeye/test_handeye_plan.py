@@ -120,6 +120,7 @@ def _independent_checks(urdf_path: str, hand_frame: str, plan, max_tilt_deg: flo
     for q, H_plan in zip(plan.q, plan.T_base_hand, strict=True):
         assert np.all(q >= lo) and np.all(q <= hi)
         pin.framesForwardKinematics(model, data, q)
+        assert min(data.oMi[j].translation[2] for j in range(1, model.njoints)) > 0.0  # above the table
         H = data.oMf[fid].homogeneous
         np.testing.assert_allclose(H, H_plan, atol=1e-12)
         T_base_cam = H @ plan.X
