@@ -217,6 +217,8 @@ def run_seed(robot: Robot, seed: int, draws: int, pool_size: int) -> dict[str, A
     out: dict[str, Any] = {"feasible_easy_handeye": len(seqs["easy_handeye"]), "pool": len(pool)}
     for name, c in curves.items():
         out[("at", name)] = c[min(N_EQUAL, len(c)) - 1]
+        out[("len", name)] = len(c)
+    out[("len", "sphere")] = N_MAX
     out[("at", "sphere")] = sphere_curve[N_EQUAL - N_START][1]
     for ti, target in enumerate(TARGETS):
         for name, qs in seqs.items():
@@ -265,13 +267,20 @@ def main(argv: list[str] | None = None) -> int:
             errs = [e for r in runs if r[(ti, name)][1] for e in r[(ti, name)][1]]
             reached = [n for n in ns if n is not None]
             med = float(np.median(reached)) if len(reached) == len(ns) else None
+            lens = [r[("len", name)] for r in runs]
+            if med is not None:
+                needed = f"{med:.1f}"
+            elif max(lens) < N_MAX:
+                needed = f"not reached with all its feasible poses ({min(lens)}-{max(lens)})"
+            else:
+                needed = f"> {N_MAX} on {len(ns) - len(reached)} of {len(ns)} seeds"
             e = np.asarray(errs, dtype=float).reshape(-1, 2)
             e = e[np.all(np.isfinite(e), axis=1)]
             er = float(np.median(e[:, 0])) if len(e) else None
             et = float(np.median(e[:, 1])) if len(e) else None
             at = np.median(np.stack([r[("at", name)] for r in runs]), axis=0)
             print(
-                f"| {name} | {_fmt(med, '.1f') if med is not None else f'> {N_MAX} on some seeds'} | "
+                f"| {name} | {needed} | "
                 f"{' '.join('-' if n is None else str(n) for n in ns)} | {len(reached)}/{len(ns)} | "
                 f"{_fmt(er, '.4f')} | {_fmt(et, '.3f')} | {at[0]:.3f} / {at[1]:.2f} |"
             )

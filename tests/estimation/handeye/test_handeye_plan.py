@@ -227,8 +227,9 @@ def test_the_cli_prints_and_writes_the_proposal(cli, partial, ur5):
         input=str(partial), robot="ur5_limited", k=2, candidates=12, write=str(partial.parent / "d.json")
     )
     assert json.loads(json.dumps(direct["stations"], default=lambda a: a.tolist())) == out["stations"]
-    human = cli("handeye-plan", "--input", str(partial), "--robot", "ur5_limited", "--k", "1", "--candidates", "6")
+    human = cli("handeye-plan", "--input", str(partial), "--urdf", ur5.urdf, "--k", "1", "--candidates", "6")
     assert human.code == 0 and human.stdout.startswith("hand/eye plan: eye_in_hand, 4 stations recorded")
+    assert f"robot {ur5.urdf}" in human.stdout  # a user's URDF file, not the packaged arm
 
 
 def test_the_cli_refuses_a_missing_urdf_with_exit_2(cli, partial):
