@@ -123,15 +123,17 @@ def _independent_checks(urdf_path: str, hand_frame: str, plan, max_tilt_deg: flo
         assert min(data.oMi[j].translation[2] for j in range(1, model.njoints)) > 0.0  # above the table
         H = data.oMf[fid].homogeneous
         np.testing.assert_allclose(H, H_plan, atol=1e-12)
-        T_base_cam = H @ plan.X
-        T_cam_target = np.linalg.inv(T_base_cam) @ plan.Y
+        in_hand = plan.setup == "eye_in_hand"
+        T_base_cam = H @ plan.X if in_hand else plan.X
+        T_base_target = plan.Y if in_hand else H @ plan.Y
+        T_cam_target = np.linalg.inv(T_base_cam) @ T_base_target
         pc = (T_cam_target[:3, :3] @ PTS.T).T + T_cam_target[:3, 3]
         assert np.all(pc[:, 2] > 0)
         rvec, _ = cv2.Rodrigues(T_cam_target[:3, :3])
         uv, _ = cv2.projectPoints(PTS, rvec, T_cam_target[:3, 3], CAM.K, np.asarray(CAM.dist))
         uv = uv.reshape(-1, 2)
         assert np.all((uv[:, 0] >= 0) & (uv[:, 0] < CAM.width) & (uv[:, 1] >= 0) & (uv[:, 1] < CAM.height))
-        cos = float(T_base_cam[:3, 2] @ plan.Y[:3, 2])  # optical axis vs board normal, in the base frame
+        cos = float(T_base_cam[:3, 2] @ T_base_target[:3, 2])  # optical axis vs board normal, in the base frame
         assert np.degrees(np.arccos(cos)) <= max_tilt_deg + 1e-9
 
 
@@ -149,6 +151,23 @@ def test_proposals_are_within_the_limits_and_see_the_whole_board(name, max_tilt)
     # the panda's 4th and 6th joints have one-sided limits: a sampler ignoring them would fail here
     _independent_checks(robot.urdf, robot.hand_frame, plan, max_tilt)
     assert np.all(np.diff(np.max(plan.sigma_rot_deg_after, axis=1)) <= 1e-12)  # information only grows
+
+
+def test_eye_to_hand_proposals_see_the_board_on_the_hand(ur5):
+    """A fixed camera 1 m above the table, the board on the flange: the same checks, the other chain."""
+    X = np.eye(4)
+    X[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking down
+    X[:3, 3] = (0.45, 0.0, 1.0)
+    Y = np.eye(4)
+    Y[:3, 3] = (-0.09, -0.11, 0.03)  # T_hand_target: the board's centre near the flange axis
+    rng = np.random.default_rng(0)
+    kw = dict(setup="eye_to_hand", X=X, Y=Y, camera=CAM)
+    cands = sample_candidates(ur5, n=24, rng=rng, board_points=PTS, floor_z=0.0, **kw)
+    session = simulate_session(ur5, cands.q[:4], board=DEFAULT_BOARD, rng=rng, **kw)
+    plan = plan_stations(ur5, session=session, k=3, candidates=cands.subset(np.arange(4, 24)), floor_z=0.0)
+    assert plan.setup == "eye_to_hand"
+    _independent_checks(ur5.urdf, ur5.hand_frame, plan, 50.0)
+    assert np.max(plan.sigma_trans_m_after[-1]) < 0.7 * np.max(plan.sigma_trans_m_before)
 
 
 def test_a_one_axis_session_gets_rotation_about_a_missing_axis(ur5):
