@@ -19,6 +19,7 @@ nav:
   - Guides:
       - Batch runs: batch.md
       - Hand/eye from images: handeye_images.md
+      - Next hand/eye stations: handeye_plan.md
       - Benchmarks: benchmarks.md
   - API reference:
       - The calgraph package: api/index.md

@@ -10,6 +10,7 @@ import numpy as np
 from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "next-best hand/eye stations: the joint configurations that most reduce the covariance of X"
+FORMATS_DOC = "input and output formats: docs/formats.md#handeye-station-plan (session: #handeye-json)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

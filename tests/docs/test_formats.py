@@ -97,6 +97,13 @@ def check_camera_info(tmp_path: Path, text: str) -> None:
     assert info.image_size == (640, 480)
 
 
+def check_pose_4x4(tmp_path: Path, text: str) -> None:
+    from calgraph.datasets.handeye_real import read_pose_file
+
+    T = read_pose_file(_write(tmp_path, "Y.txt", text))
+    assert T[:3, 3].tolist() == [0.60, 0.0, 0.02] and (T[:3, :3] == np.eye(3)).all()
+
+
 def check_mapmerge(tmp_path: Path, text: str) -> None:
     from calgraph.datasets.mapmerge_json import read_mapmerge_json
     from calgraph.estimation.geometry import StereoParams
@@ -277,6 +284,7 @@ CHECKS: dict[str, Callable[..., None]] = {
     "easy-handeye-samples": check_easy_handeye_samples,
     "hand-poses": check_hand_poses,
     "camera-info": check_camera_info,
+    "pose-4x4": check_pose_4x4,
     "mapmerge": check_mapmerge,
     "plan-static": check_plan_static,
     "plan-moving": check_plan_moving,
