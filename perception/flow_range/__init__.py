@@ -10,6 +10,11 @@ The maths and the estimator's steps are documented in :mod:`.estimate`. Modules:
 - ``result``: :class:`RangeResult`, the :class:`Invalid` reason codes, inverse-variance fusion, masks.
 - ``estimate``: input checks and :func:`range_from_flow`, the steps in order.
 - ``points``: range image -> world points (:func:`range_to_points`).
+- ``_jit``: the compiler settings of the per-pixel kernels (numba, parallel over image rows, cached
+  on disk). Every per-pixel pass is such a kernel, fused across the arithmetic of a step; the
+  neighbourhood filters (smoothing, gradients, window sums), the pyramid and the Lanczos warp are
+  OpenCV's. The numpy code the kernels replaced is kept only as the tests' reference
+  (``tests/perception/flow_range/numpy_reference.py``).
 
 Camera models are :mod:`calgraph.estimation.geometry.camera`'s.
 """

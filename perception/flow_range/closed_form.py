@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from calgraph.perception.flow_range._jit import kernel, prange
 from calgraph.perception.flow_range.derivatives import _Window
 from calgraph.perception.flow_range.motion import PairMotion
-from calgraph.perception.flow_range.result import fuse_inverse_range
+from calgraph.perception.flow_range.result import fuse_add, fuse_final, nan_to_num32
 
 __all__ = ["inverse_range_from_derivatives", "closed_form_inverse_range"]
 
@@ -47,33 +48,75 @@ def inverse_range_from_derivatives(
     return out
 
 
-def _windowed_solve(
-    Ix: FloatArray,
-    Iy: FloatArray,
-    e: FloatArray,
-    trans: tuple[FloatArray, FloatArray],
-    flow_var: FloatArray | None,
-    window: _Window,
-    var_It: float,
-    var_g: float,
-) -> tuple[FloatArray, FloatArray, FloatArray | None]:
-    """Closed form (*) windowed: -W[N e] / W[N^2], its std and the aperture cosine^2.
+@kernel
+def _pair_products(
+    s_ref: FloatArray,
+    gx_ref: FloatArray,
+    gy_ref: FloatArray,
+    s_k: FloatArray,
+    gx_k: FloatArray,
+    gy_k: FloatArray,
+    flow: FloatArray,
+    var_It: np.float32,
+    var_g: np.float32,
+    out: FloatArray,
+) -> None:
+    """The per-pixel terms of the windowed closed form of one pair, float32, written into ``out``.
 
-    With ``flow_var`` None (a start value for the warped iterations) only
-    relative weights ``1 / sqrt(W[N^2])`` are returned as std, and no cosine.
+    ``out`` (2, H, W) gets ``N^2`` and ``N e``; (4, H, W) also ``N^2 var_r`` (the residual's noise
+    variance ``var_It + |u|^2 var_g``, with a rough ``|u|^2`` for a range of ~2 m) and
+    ``|g|^2 |u_trans_unit|^2`` (the aperture cosine's denominator). ``N = g . u_trans_unit``,
+    ``e = It + g . u_rot``, ``g`` the average of the two frames' gradients, ``It = S*I_k - S*I_r``.
     """
-    b0, b1 = trans
-    N = Ix * b0 + Iy * b1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        NN = N * N
-        WNN = window.sum(NN)
-        est = -window.sum(N * e) / WNN
-        if flow_var is None:
-            return est, 1.0 / np.sqrt(WNN), None
-        var_r = var_It + flow_var * var_g
-        std = np.sqrt(window.sum_sq(NN * var_r)) / WNN
-        cos2 = WNN / window.sum((Ix * Ix + Iy * Iy) * (b0 * b0 + b1 * b1))
-    return est, std, cos2
+    h, w = s_ref.shape
+    noise = out.shape[0] == 4
+    half, quarter = np.float32(0.5), np.float32(0.25)
+    for i in prange(h):
+        for j in range(w):
+            Ix = half * (gx_ref[i, j] + gx_k[i, j])
+            Iy = half * (gy_ref[i, j] + gy_k[i, j])
+            a0, a1, b0, b1 = flow[0, i, j], flow[1, i, j], flow[2, i, j], flow[3, i, j]
+            e = (s_k[i, j] - s_ref[i, j]) + Ix * a0 + Iy * a1
+            N = Ix * b0 + Iy * b1
+            NN = N * N
+            out[0, i, j] = NN
+            out[1, i, j] = N * e
+            if noise:
+                flow2 = a0 * a0 + a1 * a1 + quarter * (b0 * b0 + b1 * b1)
+                out[2, i, j] = NN * (var_It + flow2 * var_g)
+                out[3, i, j] = (Ix * Ix + Iy * Iy) * (b0 * b0 + b1 * b1)
+
+
+@kernel
+def _solve_and_fuse(sums: FloatArray, corr: np.float32) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Closed form ``-W[N e] / W[N^2]`` per pair from the window sums, fused over the pairs (float32).
+
+    ``sums`` (P, 2 or 4, H, W): ``W[N^2]``, ``W[N e]`` and, with noise, ``W2[N^2 var_r]`` (not yet
+    times ``corr``) and ``W[|g|^2 |u_trans_unit|^2]``. With noise the std is
+    ``sqrt(corr W2[N^2 var_r]) / W[N^2]``; without, relative weights ``1 / sqrt(W[N^2])``. Returns the
+    fused inverse range, its std, and the best aperture cosine^2 ``W[N^2] / W[|g|^2 |u|^2]`` (zeros without noise).
+    """
+    n_pairs, planes, h, w = sums.shape
+    noise = planes == 4
+    inv = np.empty((h, w), dtype=np.float32)
+    inv_std = np.empty((h, w), dtype=np.float32)
+    cos2_best = np.empty((h, w), dtype=np.float32)
+    zero, one = np.float32(0.0), np.float32(1.0)
+    for i in prange(h):
+        for j in range(w):
+            num, den, best = zero, zero, zero
+            for p in range(n_pairs):
+                WNN = sums[p, 0, i, j]
+                est = -sums[p, 1, i, j] / WNN
+                if noise:
+                    std = np.sqrt(corr * sums[p, 2, i, j]) / WNN
+                    best = max(best, nan_to_num32(WNN / sums[p, 3, i, j]))
+                else:
+                    std = one / np.sqrt(WNN)
+                num, den = fuse_add(num, den, est, std, one)
+            inv[i, j], inv_std[i, j] = fuse_final(num, den, one)
+            cos2_best[i, j] = best
+    return inv, inv_std, cos2_best
 
 
 def closed_form_inverse_range(
@@ -91,7 +134,7 @@ def closed_form_inverse_range(
     Parameters
     ----------
     pre
-        Smoothed intensity and (col, row) gradients (H, W) of every frame by index.
+        Smoothed intensity and (col, row) gradients (H, W) float32 of every frame by index.
     ref, pairs
         The reference frame and the pairs' motions.
     window, var_It, var_g
@@ -102,23 +145,20 @@ def closed_form_inverse_range(
 
     Returns
     -------
-    (H, W) fused inverse range (1/m), its std, and the best aperture cosine^2 over the pairs (zeros without noise).
+    (H, W) fused inverse range (1/m), its std, and the best aperture cosine^2 over the pairs (zeros without
+    noise), float32.
     """
     h, w = pre[ref][0].shape
     s_ref, gx_ref, gy_ref = pre[ref]
-    estimates, stds = [], []
-    cos2_best = np.zeros((h, w), dtype=np.float32)
-    for pair in pairs:
+    planes = 4 if with_noise else 2
+    terms = np.empty((planes, h, w), dtype=np.float32)
+    sums = np.empty((len(pairs), planes, h, w), dtype=np.float32)
+    for p, pair in enumerate(pairs):
         s_k, gx_k, gy_k = pre[pair.k]
-        Ix, Iy = 0.5 * (gx_ref + gx_k), 0.5 * (gy_ref + gy_k)
-        a0, a1 = pair.rot
-        b0, b1 = pair.trans
-        e = (s_k - s_ref) + Ix * a0 + Iy * a1
-        flow2 = a0 * a0 + a1 * a1 + 0.25 * (b0 * b0 + b1 * b1)  # rough |u|^2 (range ~2 m) for the noise term
-        est, std, cos2 = _windowed_solve(Ix, Iy, e, pair.trans, flow2 if with_noise else None, window, var_It, var_g)
-        estimates.append(est)
-        stds.append(std)
-        if cos2 is not None:
-            cos2_best = np.fmax(cos2_best, np.nan_to_num(cos2))
-    inv_range, inv_std = fuse_inverse_range(estimates, stds)
-    return inv_range, inv_std, cos2_best
+        _pair_products(s_ref, gx_ref, gy_ref, s_k, gx_k, gy_k, pair.flow, np.float32(var_It), np.float32(var_g), terms)
+        window.sum(terms[0], out=sums[p, 0])
+        window.sum(terms[1], out=sums[p, 1])
+        if with_noise:
+            window.sum_sq(terms[2], out=sums[p, 2])
+            window.sum(terms[3], out=sums[p, 3])
+    return _solve_and_fuse(sums, np.float32(window.corr))

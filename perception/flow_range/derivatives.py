@@ -17,12 +17,38 @@ from typing import Any
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import ndimage
+
+from calgraph.estimation.errors import InputError
+from calgraph.perception.flow_range._jit import kernel, prange
 
 __all__ = ["estimate_noise_sigma"]
 
 #: float64, or float32 for the images the estimator works on (image noise >> 1e-7)
 FloatArray = NDArray[np.floating[Any]]
+
+
+@kernel
+def _noise_rows(f: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Per row: the sum of ``|[[1, -2, 1], [-2, 4, -2], [1, -2, 1]] * f|`` over the interior, min and max of ``f``."""
+    h, w = f.shape
+    acc = np.empty(h, dtype=np.float64)
+    lo = np.empty(h, dtype=np.float64)
+    hi = np.empty(h, dtype=np.float64)
+    for i in prange(h):
+        lo[i] = f[i, 0]
+        hi[i] = f[i, 0]
+        for j in range(w):
+            lo[i] = min(lo[i], f[i, j])
+            hi[i] = max(hi[i], f[i, j])
+        s = 0.0
+        if 0 < i < h - 1:
+            for j in range(1, w - 1):
+                a, b, c = f[i - 1, j - 1], f[i - 1, j], f[i - 1, j + 1]
+                d, e, g = f[i, j - 1], f[i, j], f[i, j + 1]
+                p, q, r = f[i + 1, j - 1], f[i + 1, j], f[i + 1, j + 1]
+                s += abs((a + c + p + r) - 2.0 * (b + d + g + q) + 4.0 * e)
+        acc[i] = s
+    return acc, lo, hi
 
 
 def estimate_noise_sigma(frame: ArrayLike) -> float:
@@ -31,12 +57,13 @@ def estimate_noise_sigma(frame: ArrayLike) -> float:
     Smooth texture leaks into the estimate a little (it is an upper bound for
     textured images); the result is floored at ``1e-6`` times the intensity range.
     """
-    f = np.asarray(frame, dtype=float)
-    kernel = np.array([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]])
-    resp = ndimage.convolve(f, kernel, mode="nearest")[1:-1, 1:-1]
+    f = np.ascontiguousarray(frame, dtype=np.float64)
+    if f.ndim != 2 or min(f.shape) < 3:
+        raise InputError(f"frame must be (H, W) with H, W >= 3, got shape {f.shape}", field="frame")
+    acc, lo, hi = _noise_rows(f)
     h, w = f.shape
-    sigma = math.sqrt(math.pi / 2.0) * float(np.sum(np.abs(resp))) / (6.0 * (w - 2) * (h - 2))
-    span = float(np.ptp(f)) or 1.0
+    sigma = math.sqrt(math.pi / 2.0) * float(np.sum(acc)) / (6.0 * (w - 2) * (h - 2))
+    span = float(hi.max() - lo.min()) or 1.0
     return max(sigma, 1e-6 * span)
 
 
@@ -67,9 +94,12 @@ def _kernels(smoothing_sigma_px: float) -> _Kernels:
     return _Kernels(g.astype(np.float32), dg.astype(np.float32), gs * gs, float(np.sum(dg**2)) * gs, radius)
 
 
-def _filter(img: FloatArray, kx: FloatArray, ky: FloatArray) -> FloatArray:
-    """Separable correlation with replicated borders (OpenCV)."""
-    return cv2.sepFilter2D(img, cv2.CV_32F, kx, ky, borderType=cv2.BORDER_REPLICATE)
+def _filter(img: FloatArray, kx: FloatArray, ky: FloatArray, out: FloatArray | None = None) -> FloatArray:
+    """Separable correlation with replicated borders (OpenCV), float32; written into ``out`` if given."""
+    if out is None:
+        return cv2.sepFilter2D(img, cv2.CV_32F, kx, ky, borderType=cv2.BORDER_REPLICATE)
+    cv2.sepFilter2D(img, cv2.CV_32F, kx, ky, dst=out, borderType=cv2.BORDER_REPLICATE)
+    return out
 
 
 def _smooth_and_gradient(frame: FloatArray, k: _Kernels) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -79,11 +109,16 @@ def _smooth_and_gradient(frame: FloatArray, k: _Kernels) -> tuple[FloatArray, Fl
     return s, gx, gy
 
 
+def _copy(x: FloatArray, out: FloatArray) -> FloatArray:
+    np.copyto(out, x)
+    return out
+
+
 @dataclass(frozen=True)
 class _Window:
     """Gaussian-weighted window sums ``W[x]`` and ``W2[x]`` (identity when ``window_sigma_px`` is 0).
 
-    ``sum_sq`` is ``sum_j w_j^2 x_j``, inflated by ``corr`` for the residuals' noise correlation.
+    ``sum_sq`` is ``sum_j w_j^2 x_j``; ``corr`` inflates it for the residuals' noise correlation.
     """
 
     taps: FloatArray | None = None
@@ -104,18 +139,24 @@ class _Window:
             return _Window(wk, wk2, corr)
         return _Window()
 
-    def sum(self, x: FloatArray) -> FloatArray:
-        """``W[x]``: the window-weighted sum around every pixel (``x`` itself without a window)."""
-        if self.taps is None:
-            return x
-        return _filter(x, self.taps, self.taps)
+    def sum(self, x: FloatArray, out: FloatArray | None = None) -> FloatArray:
+        """``W[x]``: the window-weighted sum around every pixel (``x`` itself without a window).
 
-    def sum_sq(self, x: FloatArray) -> FloatArray:  # sum_j w_j^2 x_j, inflated for correlated residuals
-        """``corr * sum_j w_j^2 x_j`` around every pixel (``x`` itself without a window)."""
+        ``out``: a C-contiguous float32 (H, W) array to write into (then returned).
+        """
         if self.taps is None:
-            return x
+            return x if out is None else _copy(x, out)
+        return _filter(x, self.taps, self.taps, out)
+
+    def sum_sq(self, x: FloatArray, out: FloatArray | None = None) -> FloatArray:
+        """``sum_j w_j^2 x_j`` around every pixel (``x`` itself without a window), not yet inflated by ``corr``.
+
+        The kernels multiply by :attr:`corr` (1 without a window) where they use it; ``out`` as in :meth:`sum`.
+        """
+        if self.taps is None:
+            return x if out is None else _copy(x, out)
         assert self.taps_sq is not None
-        return self.corr * _filter(x, self.taps_sq, self.taps_sq)
+        return _filter(x, self.taps_sq, self.taps_sq, out)
 
 
 def _prefilter(

@@ -10,7 +10,7 @@ the scene and a translational part that scales with the inverse range. One
 scalar equation per pixel, the brightness-constancy (optical-flow) constraint
 of Horn & Schunck (1981), ``Ix u + Iy v + It = 0``, then gives the
 inverse range in closed form, independently at every pixel (massively
-parallel; here vectorised over the whole image).
+parallel; here compiled per-pixel kernels over all cores, :mod:`._jit`).
 
 Maths (derived here, both image models at once)
 -----------------------------------------------
@@ -88,6 +88,7 @@ Steps of :func:`range_from_flow`, in order
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -107,7 +108,7 @@ from calgraph.perception.flow_range.pyramid import (
 from calgraph.perception.flow_range.refine import gauss_newton_step, linearise
 from calgraph.perception.flow_range.result import RangeResult, assemble_result
 
-__all__ = ["range_from_flow", "check_frames", "check_start", "check_motion_inputs"]
+__all__ = ["range_from_flow", "count_steps", "check_frames", "check_start", "check_motion_inputs"]
 
 #: float64, or float32 for the images the estimator works on (image noise >> 1e-7)
 FloatArray = NDArray[np.floating[Any]]
@@ -201,6 +202,7 @@ def range_from_flow(
     max_range_m: float = math.inf,
     pyramid_levels: int = 2,
     initial_inv_range: FloatArray | None = None,
+    step: Callable[[str], None] | None = None,
 ) -> RangeResult:
     """Range image of frame ``ref`` from image flow with known camera motion.
 
@@ -245,6 +247,9 @@ def range_from_flow(
     initial_inv_range
         (H, W) start value of the inverse range (1/m) for the warped steps,
         instead of the closed form (used by the pyramid).
+    step
+        Called with a short description after each step (a pyramid level's derivatives and closed
+        form, each warped step, the masks): :func:`count_steps` of them, for a progress bar.
 
     Raises
     ------
@@ -272,6 +277,7 @@ def range_from_flow(
             noise_sigma=None if noise_sigma is None else noise_sigma * PYR_DOWN_NOISE_GAIN,
             max_range_m=max_range_m,
             pyramid_levels=pyramid_levels - 1,
+            step=step,
         )
         initial_inv_range = upsample_inverse_range(coarse.inv_range_per_m, (h, w))
         iterations = max(iterations, 1)
@@ -290,6 +296,7 @@ def range_from_flow(
     pre = _prefilter(f, ref, [p.k for p in pairs], ker, gradients=start is None)
     _, gx_ref, gy_ref = pre[ref]
 
+    level = f"{w}x{h} px"
     # Closed form on the unwarped frames.
     sin_foe_best = foe_sine(dc, pairs)
     inv_std: FloatArray | None
@@ -299,17 +306,21 @@ def range_from_flow(
         )
     else:
         inv_range, inv_std, cos2_best = start, None, np.zeros((h, w), dtype=np.float32)
+    if step is not None:
+        step(f"{level}: derivatives and closed form")
 
     # Gauss-Newton: warp with the exact finite motion at the current inverse range, solve for the correction.
     outside = np.zeros((h, w), dtype=bool)
     if iterations:
         q_lo = 1.0 / min(max_range_m, 1e6)
         lin, cos2_best = linearise(gx_ref, gy_ref, pairs, window, var_It, cos2_best)
-    for _ in range(iterations):
+    for it in range(iterations):
         inv_range, inv_std, outside = gauss_newton_step(inv_range, q_lo, pre, ref, pairs, lin, dc, camera, window)
+        if step is not None:
+            step(f"{level}: warped step {it + 1}/{iterations}")
     assert inv_std is not None
 
-    return assemble_result(
+    result = assemble_result(
         inv_range,
         inv_std,
         outside=outside,
@@ -328,3 +339,19 @@ def range_from_flow(
         noise_sigma=sigma_n,
         velocities=tuple(p.velocity for p in pairs),
     )
+    if step is not None:
+        step(f"{level}: masks")
+    return result
+
+
+def count_steps(shape: tuple[int, int], *, iterations: int = 1, pyramid_levels: int = 2) -> int:
+    """How many times :func:`range_from_flow` calls ``step`` for frames of ``shape`` (H, W)."""
+    h, w = shape
+    if pyramid_levels > 1 and min(h, w) // 2 >= 16:
+        coarse = ((h + 1) // 2, (w + 1) // 2)
+        return (
+            count_steps(coarse, iterations=max(iterations, 1), pyramid_levels=pyramid_levels - 1)
+            + 2
+            + max(iterations, 1)
+        )
+    return 2 + iterations

@@ -26,8 +26,17 @@ from calgraph.estimation.geometry import (
     transform_from_twist,
     twist_from_transform,
 )
+from calgraph.perception.flow_range._jit import device, kernel, prange
 
-__all__ = ["MIN_TRANSLATION_M", "CameraVelocity", "PairMotion", "motion_field", "pair_motions", "foe_sine"]
+__all__ = [
+    "MIN_TRANSLATION_M",
+    "CameraVelocity",
+    "PairMotion",
+    "motion_field",
+    "pair_motions",
+    "stacked_flows",
+    "foe_sine",
+]
 
 #: float64, or float32 for the images the estimator works on (image noise >> 1e-7)
 FloatArray = NDArray[np.floating[Any]]
@@ -56,57 +65,96 @@ class CameraVelocity:
         return CameraVelocity(xi[:3], xi[3:])
 
 
-def _flow_components(
-    J: FloatArray, d: FloatArray, omega: FloatArray, v: FloatArray
-) -> tuple[tuple[FloatArray, FloatArray], tuple[FloatArray, FloatArray]]:
-    """Rotational and unit-inverse-range translational flow as contiguous (col, row) component images.
+@device
+def _general_flow_at(
+    J: FloatArray, d: FloatArray, omega: FloatArray, v: FloatArray, i: int, j: int
+) -> tuple[Any, Any, Any, Any]:
+    """Rotational and unit-inverse-range translational flow (col, row) at pixel (i, j), general camera.
 
-    ``J`` is (2, 3, H, W) (component-major), ``d`` (3, H, W).
+    ``J`` (2, 3, H, W) (component-major), ``d`` (3, H, W); evaluated in their dtype (omega and v alike).
     """
-    w0 = -(omega[1] * d[2] - omega[2] * d[1])  # -omega x d
-    w1 = -(omega[2] * d[0] - omega[0] * d[2])
-    w2 = -(omega[0] * d[1] - omega[1] * d[0])
-    rot = (J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2, J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2)
-    trans = (-(J[0, 0] * v[0] + J[0, 1] * v[1] + J[0, 2] * v[2]), -(J[1, 0] * v[0] + J[1, 1] * v[1] + J[1, 2] * v[2]))
-    return rot, trans
+    d0, d1, d2 = d[0, i, j], d[1, i, j], d[2, i, j]
+    w0 = -(omega[1] * d2 - omega[2] * d1)  # -omega x d
+    w1 = -(omega[2] * d0 - omega[0] * d2)
+    w2 = -(omega[0] * d1 - omega[1] * d0)
+    r0 = J[0, 0, i, j] * w0 + J[0, 1, i, j] * w1 + J[0, 2, i, j] * w2
+    r1 = J[1, 0, i, j] * w0 + J[1, 1, i, j] * w1 + J[1, 2, i, j] * w2
+    t0 = -(J[0, 0, i, j] * v[0] + J[0, 1, i, j] * v[1] + J[0, 2, i, j] * v[2])
+    t1 = -(J[1, 0, i, j] * v[0] + J[1, 1, i, j] * v[1] + J[1, 2, i, j] * v[2])
+    return r0, r1, t0, t1
 
 
-def _pinhole_flow_components(
-    K: FloatArray, xn: FloatArray, yn: FloatArray, omega: FloatArray, v: FloatArray
-) -> tuple[tuple[FloatArray, FloatArray], tuple[FloatArray, FloatArray]]:
-    """Pinhole special case of :func:`_flow_components` in normalised coordinates (Longuet-Higgins & Prazdny 1980).
+@kernel
+def _general_flow_kernel(J: FloatArray, d: FloatArray, omega: FloatArray, v: FloatArray) -> FloatArray:
+    """(P, 4, H, W) rotational (col, row) and translational (col, row) flow of P motions, in the dtype of ``J``.
 
-    Normalised flow: rotational ``(xn yn wx - (1 + xn^2) wy + yn wz, (1 + yn^2) wx - xn yn wy - xn wz)``,
-    translational ``(-vx + xn vz, -vy + yn vz) / Z`` with ``1/Z = sqrt(1 + xn^2 + yn^2) / range``.
+    ``omega``, ``v`` (P, 3) in that dtype.
     """
-    wx, wy, wz = (np.float32(c) for c in omega)
-    vx, vy, vz = (np.float32(c) for c in v)
-    xy = xn * yn
-    r0 = xy * wx - (1.0 + xn * xn) * wy + yn * wz
-    r1 = (1.0 + yn * yn) * wx - xy * wy - xn * wz
-    scale = np.sqrt(1.0 + xn * xn + yn * yn)
-    t0 = (xn * vz - vx) * scale
-    t1 = (yn * vz - vy) * scale
-    fx, sk, fy = np.float32(K[0, 0]), np.float32(K[0, 1]), np.float32(K[1, 1])
-    return (fx * r0 + sk * r1, fy * r1), (fx * t0 + sk * t1, fy * t1)
+    h, w = d.shape[1], d.shape[2]
+    n = omega.shape[0]
+    out = np.empty((n, 4, h, w), dtype=J.dtype)
+    for i in prange(h):
+        for j in range(w):
+            for p in range(n):
+                r0, r1, t0, t1 = _general_flow_at(J, d, omega[p], v[p], i, j)
+                out[p, 0, i, j] = r0
+                out[p, 1, i, j] = r1
+                out[p, 2, i, j] = t0
+                out[p, 3, i, j] = t1
+    return out
+
+
+@kernel
+def _pinhole_flow_kernel(fsf: FloatArray, xy: FloatArray, omega: FloatArray, v: FloatArray) -> FloatArray:
+    """Pinhole special case of the flow (Longuet-Higgins & Prazdny 1980), float32, from normalised coordinates.
+
+    ``fsf`` (3,) float32 ``(fx, skew, fy)``; ``xy`` (2, H, W) float32 ``(xn, yn) = (x/z, y/z)``;
+    ``omega``, ``v`` (P, 3) float32, one row per motion. Normalised flow: rotational
+    ``(xn yn wx - (1 + xn^2) wy + yn wz, (1 + yn^2) wx - xn yn wy - xn wz)``, translational
+    ``(-vx + xn vz, -vy + yn vz) / Z`` with ``1/Z = sqrt(1 + xn^2 + yn^2) / range``. Returns (P, 4, H, W)
+    rotational (col, row) and translational (col, row) pixel flow.
+    """
+    h, w = xy.shape[1], xy.shape[2]
+    n = omega.shape[0]
+    out = np.empty((n, 4, h, w), dtype=np.float32)
+    one = np.float32(1.0)
+    fx, sk, fy = fsf[0], fsf[1], fsf[2]
+    for i in prange(h):
+        for j in range(w):
+            xn, yn = xy[0, i, j], xy[1, i, j]
+            xyn = xn * yn
+            scale = np.sqrt(one + xn * xn + yn * yn)
+            for p in range(n):
+                wx, wy, wz = omega[p, 0], omega[p, 1], omega[p, 2]
+                vx, vy, vz = v[p, 0], v[p, 1], v[p, 2]
+                r0 = xyn * wx - (one + xn * xn) * wy + yn * wz
+                r1 = (one + yn * yn) * wx - xyn * wy - xn * wz
+                t0 = (xn * vz - vx) * scale
+                t1 = (yn * vz - vy) * scale
+                out[p, 0, i, j] = fx * r0 + sk * r1
+                out[p, 1, i, j] = fy * r1
+                out[p, 2, i, j] = fx * t0 + sk * t1
+                out[p, 3, i, j] = fy * t1
+    return out
 
 
 def motion_field(
     camera: CameraModel, shape: tuple[int, int], velocity: CameraVelocity
 ) -> tuple[FloatArray, FloatArray]:
-    """Rotational flow and translational flow per unit inverse range, both (H, W, 2) px per frame.
+    """Rotational flow and translational flow per unit inverse range, both (H, W, 2) px per frame, float64.
 
     The image flow of a static point at range ``rho`` along pixel p's ray is
     ``u_rot[p] + u_trans_unit[p] / rho`` (``u_trans_unit`` in px m per frame).
     Columns first: ``[..., 0]`` is the column (x) flow, ``[..., 1]`` the row (y) flow.
+    Evaluated through the camera's projection Jacobian ``d pi / dP`` for either model.
     """
     d = camera.rays(shape)
     J = camera.projection_jacobian(d)
     omega = np.asarray(velocity.omega, dtype=float).reshape(3)
     v = np.asarray(velocity.v, dtype=float).reshape(3)
     Jc = np.ascontiguousarray(np.moveaxis(J, (-2, -1), (0, 1)))
-    rot, trans = _flow_components(Jc, np.ascontiguousarray(np.moveaxis(d, -1, 0)), omega, v)
-    return np.stack(rot, axis=-1), np.stack(trans, axis=-1)
+    out = _general_flow_kernel(Jc, np.ascontiguousarray(np.moveaxis(d, -1, 0)), omega[None], v[None])[0]
+    return np.stack([out[0], out[1]], axis=-1), np.stack([out[2], out[3]], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -114,15 +162,15 @@ class PairMotion:
     """The motion between the reference frame and frame ``k``, and its flow components.
 
     ``velocity``: the body twist of the pair; ``T_k_ref`` (4, 4) maps
-    reference-camera points into camera k; ``rot`` and ``trans``: the (col, row)
-    rotational flow and translational flow per unit inverse range, each (H, W) px.
+    reference-camera points into camera k; ``flow`` (4, H, W) float32: the (col, row)
+    rotational flow and the (col, row) translational flow per unit inverse range, px
+    (the pairs' flows are the slices of one (P, 4, H, W) array, :func:`stacked_flows`).
     """
 
     k: int
     velocity: CameraVelocity
     T_k_ref: FloatArray  # maps reference-camera points into camera k
-    rot: tuple[FloatArray, FloatArray]  # (col, row) rotational flow, each (H, W)
-    trans: tuple[FloatArray, FloatArray]  # (col, row) translational flow per unit inverse range
+    flow: FloatArray  # (4, H, W): rotational (col, row), translational per unit inverse range (col, row)
 
 
 def pair_motions(
@@ -143,7 +191,7 @@ def pair_motions(
         The camera model; a :class:`PinholeCamera` takes the normalised-coordinate fast path.
     dc, J
         (3, H, W) unit rays and the projection Jacobian (2, 3, H, W) (for a
-        pinhole: the normalised coordinates (2, H, W)), from :func:`rays_and_jacobian`.
+        pinhole: the normalised coordinates (2, H, W)), float32, from :func:`_rays_and_jacobian`.
     n_frames, ref, max_gap
         Number of frames, reference frame, largest frame gap of a pair.
     T_world_cam, velocity
@@ -158,7 +206,7 @@ def pair_motions(
     Tw = T_world_cam
     n = n_frames
     partners = [k for k in range(max(0, ref - max_gap), min(n, ref + max_gap + 1)) if k != ref]
-    pairs: list[PairMotion] = []
+    moving: list[tuple[int, CameraVelocity, FloatArray]] = []
     for k in partners:
         if Tw is not None:
             T_ref_k = invert_transform(Tw[ref]) @ Tw[k]
@@ -169,13 +217,18 @@ def pair_motions(
             xi = np.concatenate([np.asarray(velocity.omega, float), np.asarray(velocity.v, float)]) * (k - ref)
             vel = CameraVelocity(xi[:3], xi[3:])
             T_ref_k = transform_from_twist(xi)
-        if np.linalg.norm(vel.v) <= MIN_TRANSLATION_M:
-            continue
+        if np.linalg.norm(vel.v) > MIN_TRANSLATION_M:
+            moving.append((k, vel, T_ref_k))
+    pairs: list[PairMotion] = []
+    if moving:
+        omega32 = np.array([np.asarray(vel.omega) for _, vel, _ in moving], dtype=np.float32)
+        v32 = np.array([np.asarray(vel.v) for _, vel, _ in moving], dtype=np.float32)
         if isinstance(camera, PinholeCamera):
-            rot, trans = _pinhole_flow_components(camera.K, J[0], J[1], np.asarray(vel.omega), np.asarray(vel.v))
+            fsf = np.array([camera.K[0, 0], camera.K[0, 1], camera.K[1, 1]], dtype=np.float32)
+            flows = _pinhole_flow_kernel(fsf, J, omega32, v32)
         else:
-            rot, trans = _flow_components(J, dc, np.asarray(vel.omega, np.float32), np.asarray(vel.v, np.float32))
-        pairs.append(PairMotion(k, vel, invert_transform(T_ref_k), rot, trans))
+            flows = _general_flow_kernel(J, dc, omega32, v32)
+        pairs = [PairMotion(k, vel, invert_transform(T), flows[p]) for p, (k, vel, T) in enumerate(moving)]
     if not pairs:
         raise DegenerateError(
             "range from image flow",
@@ -185,46 +238,107 @@ def pair_motions(
     return pairs
 
 
+def stacked_flows(pairs: Sequence[PairMotion]) -> FloatArray:
+    """The pairs' flows as one (P, 4, H, W) array (the array :func:`pair_motions` made, else a stacked copy)."""
+    base = pairs[0].flow.base
+    if (
+        isinstance(base, np.ndarray)
+        and base.shape == (len(pairs), *pairs[0].flow.shape)
+        and all(p.flow.base is base and p.flow.ctypes.data == base[i].ctypes.data for i, p in enumerate(pairs))
+    ):
+        return base
+    return np.stack([p.flow for p in pairs])
+
+
+@kernel
+def _foe_sine_kernel(dc: FloatArray, vhat: FloatArray) -> FloatArray:
+    h, w = dc.shape[1], dc.shape[2]
+    out = np.empty((h, w), dtype=np.float64)
+    for i in prange(h):
+        for j in range(w):
+            best = 0.0
+            for p in range(vhat.shape[0]):
+                c = abs(dc[0, i, j] * vhat[p, 0] + dc[1, i, j] * vhat[p, 1] + dc[2, i, j] * vhat[p, 2])
+                best = max(best, np.sqrt(max(1.0 - c * c, 0.0)))
+            out[i, j] = best
+    return out
+
+
 def foe_sine(dc: FloatArray, pairs: Sequence[PairMotion]) -> FloatArray:
-    """(H, W) the largest, over the pairs, sine of the angle between each ray and the pair's translation.
+    """(H, W) the largest, over the pairs, sine of the angle between each ray and the pair's translation, float64.
 
     ``dc`` (3, H, W) unit rays. Near 0: the ray points at the focus of expansion (or contraction) of every pair.
     """
-    h, w = dc.shape[1:]
-    sin_foe_best = np.zeros((h, w), dtype=np.float32)
-    for pair in pairs:
-        vhat = pair.velocity.v / np.linalg.norm(pair.velocity.v)
-        cos_foe = np.abs(dc[0] * vhat[0] + dc[1] * vhat[1] + dc[2] * vhat[2])
-        sin_foe_best = np.fmax(sin_foe_best, np.sqrt(np.clip(1.0 - cos_foe * cos_foe, 0.0, None)))
-    return sin_foe_best
+    vhat = np.array([p.velocity.v / np.linalg.norm(p.velocity.v) for p in pairs], dtype=np.float64).reshape(-1, 3)
+    return _foe_sine_kernel(dc, vhat)
+
+
+@kernel
+def _pinhole_rays_kernel(K: FloatArray, h: int, w: int) -> tuple[FloatArray, FloatArray]:
+    dc = np.empty((3, h, w), dtype=np.float32)
+    xy = np.empty((2, h, w), dtype=np.float32)
+    one = np.float32(1.0)
+    fx, sk, cx = np.float32(K[0, 0]), np.float32(K[0, 1]), np.float32(K[0, 2])
+    for i in prange(h):
+        yn = np.float32((i - K[1, 2]) / K[1, 1])
+        for j in range(w):
+            xn = ((np.float32(j) - cx) - sk * yn) / fx
+            iz = one / np.sqrt(xn * xn + yn * yn + one)
+            dc[0, i, j] = xn * iz
+            dc[1, i, j] = yn * iz
+            dc[2, i, j] = iz
+            xy[0, i, j] = xn
+            xy[1, i, j] = yn
+    return dc, xy
 
 
 def _rays_and_jacobian(camera: CameraModel, shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
-    """Unit rays (3, H, W) and either the projection Jacobian (2, 3, H, W) or, for a pinhole, (xn, yn) (2, H, W)."""
+    """Unit rays (3, H, W) and either the projection Jacobian (2, 3, H, W) or, for a pinhole, (xn, yn) (2, H, W).
+
+    float32 (image noise >> 1e-7).
+    """
     h, w = shape
     if isinstance(camera, PinholeCamera):
-        # Normalised coordinates (xn, yn) = (x/z, y/z) stand in for the rays; J is not needed (see _Flows).
-        K = camera.K
-        yn = np.repeat(((np.arange(h) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None], w, axis=1)
-        xn = ((np.arange(w, dtype=np.float32) - np.float32(K[0, 2]))[None, :] - np.float32(K[0, 1]) * yn) / np.float32(
-            K[0, 0]
-        )
-        iz = 1.0 / np.sqrt(xn * xn + yn * yn + 1.0)
-        return np.stack([xn * iz, yn * iz, iz]), np.stack([xn, yn])
+        # Normalised coordinates (xn, yn) = (x/z, y/z) stand in for the Jacobian (see _pinhole_flow_kernel).
+        return _pinhole_rays_kernel(np.asarray(camera.K, dtype=np.float64), h, w)
     d = camera.rays(shape)
-    J = np.ascontiguousarray(np.moveaxis(camera.projection_jacobian(d), (-2, -1), (0, 1)))
-    return np.ascontiguousarray(np.moveaxis(d, -1, 0)), J
+    J = np.ascontiguousarray(np.moveaxis(camera.projection_jacobian(d), (-2, -1), (0, 1)), dtype=np.float32)
+    return np.ascontiguousarray(np.moveaxis(d, -1, 0), dtype=np.float32), J
 
 
-def _project_components(
-    camera: CameraModel, x: FloatArray, y: FloatArray, z: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Pixel (col, row) of camera-frame points given as component images; NaN behind a pinhole camera."""
+#: :func:`_project_at` model codes
+PINHOLE, SPHERICAL = 0, 1
+
+
+def _projection(camera: CameraModel, shape: tuple[int, int]) -> tuple[int, FloatArray]:
+    """The model code and parameters of :func:`_project_at` (float64): pinhole ``(fx, s, cx, fy, cy)``,
+    spherical ``(theta0, dtheta, phi0, dphi)`` per column and row.
+
+    A spherical camera needs a regular grid (:meth:`SphericalCamera.project` raises :class:`InputError` otherwise).
+    """
     if isinstance(camera, PinholeCamera):
         K = camera.K
-        with np.errstate(divide="ignore", invalid="ignore"):
-            iz = np.where(z > 1e-12, 1.0 / z, np.nan)
+        return PINHOLE, np.array([K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]], dtype=np.float64)
+    camera.project(np.array([0.0, 0.0, 1.0]))  # its grid check (theta per column, phi per row, evenly spaced)
+    h, w = shape
+    t_axis, p_axis = camera.theta[0], camera.phi[:, 0]
+    dt = (t_axis[-1] - t_axis[0]) / (w - 1)
+    dp = (p_axis[-1] - p_axis[0]) / (h - 1)
+    return SPHERICAL, np.array([t_axis[0], dt, p_axis[0], dp], dtype=np.float64)
+
+
+@device
+def _project_at(model: int, prm: FloatArray, x: float, y: float, z: float) -> tuple[float, float]:
+    """Pixel (col, row) of the camera-frame point (x, y, z), float64; NaN behind a pinhole camera.
+
+    The projections of :class:`PinholeCamera` and :class:`SphericalCamera` (regular grid), per point.
+    """
+    if model == 0:
+        iz = 1.0 / z
+        if not z > 1e-12:
+            iz = np.nan
         xn, yn = x * iz, y * iz
-        return K[0, 0] * xn + K[0, 1] * yn + K[0, 2], K[1, 1] * yn + K[1, 2]
-    pix = camera.project(np.stack([x, y, z], axis=-1))
-    return pix[..., 0], pix[..., 1]
+        return prm[0] * xn + prm[1] * yn + prm[2], prm[3] * yn + prm[4]
+    theta = np.arctan2(x, z)
+    phi = np.arctan2(-y, np.sqrt(x * x + z * z))
+    return (theta - prm[0]) / prm[1], (phi - prm[2]) / prm[3]

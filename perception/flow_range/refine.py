@@ -20,17 +20,53 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.estimation.geometry import CameraModel
+from calgraph.perception.flow_range._jit import device, kernel, prange
 from calgraph.perception.flow_range.derivatives import _Window
-from calgraph.perception.flow_range.motion import PairMotion, _project_components
-from calgraph.perception.flow_range.result import fuse_inverse_range
+from calgraph.perception.flow_range.motion import PairMotion, _project_at, _projection, stacked_flows
+from calgraph.perception.flow_range.result import fuse_add, fuse_final, nan_to_num32
 
-__all__ = ["Linearisation", "linearise", "warped_residual", "gauss_newton_step"]
+__all__ = ["Linearisation", "linearise", "gauss_newton_step"]
 
 #: float64, or float32 for the images the estimator works on (image noise >> 1e-7)
 FloatArray = NDArray[np.floating[Any]]
 
-#: Per pair: ``N = g_ref . u_trans_unit``, ``W[N^2]`` and the std of the correction, each (H, W).
+#: Stacked over the pairs, each (P, H, W) float32: ``N = g_ref . u_trans_unit``, ``W[N^2]``, the correction std.
 Linearisation = tuple[FloatArray, FloatArray, FloatArray]
+
+
+@kernel
+def _linearisation_terms(
+    gx: FloatArray, gy: FloatArray, flows: FloatArray, var_It: np.float32, out: FloatArray
+) -> None:
+    """Into ``out`` (P, 4, H, W) float32, per pair: ``N = g . u_trans_unit``, ``N^2``, ``N^2 var_It`` and
+    ``|g|^2 |u_trans_unit|^2``; ``flows`` (P, 4, H, W) from :func:`~.motion.stacked_flows`."""
+    h, w = gx.shape
+    for i in prange(h):
+        for j in range(w):
+            g0, g1 = gx[i, j], gy[i, j]
+            for p in range(flows.shape[0]):
+                b0, b1 = flows[p, 2, i, j], flows[p, 3, i, j]
+                N = g0 * b0 + g1 * b1
+                NN = N * N
+                out[p, 0, i, j] = N
+                out[p, 1, i, j] = NN
+                out[p, 2, i, j] = NN * var_It
+                out[p, 3, i, j] = (g0 * g0 + g1 * g1) * (b0 * b0 + b1 * b1)
+
+
+@kernel
+def _linearisation_std(sums: FloatArray, corr: np.float32, cos2_best: FloatArray, std: FloatArray) -> None:
+    """Per pair ``std = sqrt(corr W2[N^2 var_It]) / W[N^2]`` into ``std`` (P, H, W); ``cos2_best`` raised to
+    ``W[N^2] / W[|g|^2 |u|^2]``. ``sums`` (P, 3, H, W): ``W[N^2]``, ``W2[N^2 var_It]``, ``W[|g|^2 |u|^2]``."""
+    h, w = cos2_best.shape
+    for i in prange(h):
+        for j in range(w):
+            best = cos2_best[i, j]
+            for p in range(sums.shape[0]):
+                WNN = sums[p, 0, i, j]
+                std[p, i, j] = np.sqrt(corr * sums[p, 1, i, j]) / WNN
+                best = max(best, nan_to_num32(WNN / sums[p, 2, i, j]))
+            cos2_best[i, j] = best
 
 
 def linearise(
@@ -40,53 +76,158 @@ def linearise(
     window: _Window,
     var_It: float,
     cos2_best: FloatArray,
-) -> tuple[list[Linearisation], FloatArray]:
-    """The fixed linearisation of every pair at the reference gradient, and the updated best aperture cosine^2."""
-    lin: list[Linearisation] = []
-    for pair in pairs:
-        b0, b1 = pair.trans
-        N = gx_ref * b0 + gy_ref * b1
-        with np.errstate(divide="ignore", invalid="ignore"):
-            NN = N * N
-            WNN = window.sum(NN)
-            lin.append((N, WNN, np.sqrt(window.sum_sq(NN * var_It)) / WNN))
-            cos2 = WNN / window.sum((gx_ref * gx_ref + gy_ref * gy_ref) * (b0 * b0 + b1 * b1))
-        cos2_best = np.fmax(cos2_best, np.nan_to_num(cos2))
-    return lin, cos2_best
+) -> tuple[Linearisation, FloatArray]:
+    """The fixed linearisation of every pair at the reference gradient, and the updated best aperture cosine^2.
+
+    ``gx_ref``, ``gy_ref`` (H, W) float32; ``cos2_best`` (H, W) float32 is updated in place and returned.
+    """
+    h, w = gx_ref.shape
+    n = len(pairs)
+    terms = np.empty((n, 4, h, w), dtype=np.float32)
+    sums = np.empty((n, 3, h, w), dtype=np.float32)
+    std = np.empty((n, h, w), dtype=np.float32)
+    cos2_best = np.ascontiguousarray(cos2_best, dtype=np.float32)
+    _linearisation_terms(gx_ref, gy_ref, stacked_flows(pairs), np.float32(var_It), terms)
+    for p in range(n):
+        window.sum(terms[p, 1], out=sums[p, 0])
+        window.sum_sq(terms[p, 2], out=sums[p, 1])
+        window.sum(terms[p, 3], out=sums[p, 2])
+    _linearisation_std(sums, np.float32(window.corr), cos2_best, std)
+    return (np.ascontiguousarray(terms[:, 0]), np.ascontiguousarray(sums[:, 0]), std), cos2_best
 
 
-def warped_residual(
-    s_k: FloatArray,
-    s_ref: FloatArray,
-    gx_ref: FloatArray,
-    gy_ref: FloatArray,
-    r: FloatArray,
+@device
+def _start_inverse_range(x: np.float32, q_lo: np.float32, fill: np.float32) -> np.float32:
+    """The inverse range a step starts from: ``max(x, q_lo)``, or ``fill`` where ``x`` is not finite and > 0."""
+    y = max(x, q_lo)
+    if not ((x > 0) & (x < np.inf)):
+        y = fill
+    return y
+
+
+@device
+def _landing(
+    inv_range: FloatArray,
+    q_lo: np.float32,
+    fill: np.float32,
+    dc: FloatArray,
+    T: FloatArray,
+    model: int,
+    prm: FloatArray,
+    i: int,
+    j: int,
+    h: int,
+    w: int,
+) -> tuple[float, float, bool]:
+    """Pixel (col, row) of frame k where reference pixel (i, j) lands at the current range, and whether it is
+    inside frame k (float64; ``T`` (4, 4) maps reference-camera points into camera k).
+
+    The range is ``1 / max(inv_range, q_lo)``, ``1 / fill`` where the inverse range is not finite and > 0.
+    """
+    r = np.float32(1.0) / _start_inverse_range(inv_range[i, j], q_lo, fill)
+    d0, d1, d2 = dc[0, i, j], dc[1, i, j], dc[2, i, j]
+    X0 = r * (T[0, 0] * d0 + T[0, 1] * d1 + T[0, 2] * d2) + T[0, 3]
+    X1 = r * (T[1, 0] * d0 + T[1, 1] * d1 + T[1, 2] * d2) + T[1, 3]
+    X2 = r * (T[2, 0] * d0 + T[2, 1] * d1 + T[2, 2] * d2) + T[2, 3]
+    pc, pr = _project_at(model, prm, X0, X1, X2)
+    inside = (pc >= 0) & (pc <= w - 1) & (pr >= 0) & (pr <= h - 1)  # False for NaN
+    return pc, pr, inside
+
+
+@kernel
+def _warp_maps(
+    inv_range: FloatArray,
+    q_lo: np.float32,
+    fill: np.float32,
     dc: FloatArray,
     T_k_ref: FloatArray,
-    camera: CameraModel,
-) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Frame k's smoothed intensity warped onto the reference at range ``r`` (H, W), minus the reference's.
+    model: int,
+    prm: FloatArray,
+    maps: FloatArray,
+) -> None:
+    """OpenCV remap maps (col, row) into ``maps`` (P, 2, H, W) float32: where each reference pixel lands in
+    every other frame k (``T_k_ref`` (P, 4, 4)) at the current range; 0 outside frame k."""
+    h, w = inv_range.shape
+    for i in prange(h):
+        for j in range(w):
+            for p in range(T_k_ref.shape[0]):
+                pc, pr, inside = _landing(inv_range, q_lo, fill, dc, T_k_ref[p], model, prm, i, j, h, w)
+                if not inside:
+                    pc, pr = 0.0, 0.0
+                maps[p, 0, i, j] = pc
+                maps[p, 1, i, j] = pr
 
-    ``dc`` (3, H, W) unit rays of the reference camera, ``T_k_ref`` (4, 4) maps
-    them into camera k. Returns the residual (0 where the warp leaves frame k) and the inside mask.
+
+@kernel
+def _residual_terms(
+    warped: FloatArray,
+    s_ref: FloatArray,
+    gx: FloatArray,
+    gy: FloatArray,
+    N: FloatArray,
+    inv_range: FloatArray,
+    q_lo: np.float32,
+    fill: np.float32,
+    dc: FloatArray,
+    T_k_ref: FloatArray,
+    model: int,
+    prm: FloatArray,
+    out: FloatArray,
+    inside: NDArray[np.bool_],
+) -> None:
+    """``N e`` into ``out`` (P, H, W) float32 and the inside-frame-k mask into ``inside`` (P, H, W).
+
+    ``e`` is the warped frame (P, H, W) minus the reference, 0 outside frame k; OpenCV's remap rounds
+    the position to 1/32 px, the dropped part is put back to first order with the reference gradient.
     """
     h, w = s_ref.shape
-    R, t = T_k_ref[:3, :3], T_k_ref[:3, 3]
-    X = [r * (R[i, 0] * dc[0] + R[i, 1] * dc[1] + R[i, 2] * dc[2]) + t[i] for i in range(3)]
-    pc, pr = _project_components(camera, X[0], X[1], X[2])
-    inside = np.isfinite(pc) & np.isfinite(pr) & (pc >= 0) & (pc <= w - 1) & (pr >= 0) & (pr <= h - 1)
-    pc = np.where(inside, pc, 0.0)
-    pr = np.where(inside, pr, 0.0)
-    warped = cv2.remap(
-        s_k,
-        pc.astype(np.float32),
-        pr.astype(np.float32),
-        cv2.INTER_LANCZOS4,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    warped += gx_ref * (pc - np.rint(pc * 32.0) / 32.0) + gy_ref * (pr - np.rint(pr * 32.0) / 32.0)
-    e = np.where(inside, warped - s_ref, 0.0)
-    return e, inside
+    zero = np.float32(0.0)
+    for i in prange(h):
+        for j in range(w):
+            for p in range(warped.shape[0]):
+                pc, pr, ok = _landing(inv_range, q_lo, fill, dc, T_k_ref[p], model, prm, i, j, h, w)
+                fx = pc - np.rint(pc * 32.0) / 32.0
+                fy = pr - np.rint(pr * 32.0) / 32.0
+                e = np.float32(warped[p, i, j] + (gx[i, j] * fx + gy[i, j] * fy)) - s_ref[i, j]
+                if not ok:
+                    e = zero
+                out[p, i, j] = N[p, i, j] * e
+                inside[p, i, j] = ok
+
+
+@kernel
+def _step_and_fuse(
+    inv_range: FloatArray,
+    q_lo: np.float32,
+    fill: np.float32,
+    WNe: FloatArray,
+    WNN: FloatArray,
+    std: FloatArray,
+    inside: NDArray[np.bool_],
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The corrections ``-W[N e] / W[N^2]`` of the pairs (P, H, W) fused where inside their frame, added to the
+    current inverse range; its std and the pixels outside every other frame."""
+    n_pairs, h, w = WNe.shape
+    q_new = np.empty((h, w), dtype=np.float32)
+    inv_std = np.empty((h, w), dtype=np.float32)
+    outside = np.empty((h, w), dtype=np.bool_)
+    zero, one, nan = np.float32(0.0), np.float32(1.0), np.float32(np.nan)
+    for i in prange(h):
+        for j in range(w):
+            r = one / _start_inverse_range(inv_range[i, j], q_lo, fill)
+            num, den = zero, zero
+            out = True
+            for p in range(n_pairs):
+                est = -WNe[p, i, j] / WNN[p, i, j]
+                if not inside[p, i, j]:
+                    est = nan
+                num, den = fuse_add(num, den, est, std[p, i, j], one)
+                out = out & (not inside[p, i, j])
+            delta, s = fuse_final(num, den, one)
+            q_new[i, j] = one / r + delta
+            inv_std[i, j] = s
+            outside[i, j] = out
+    return q_new, inv_std, outside
 
 
 def gauss_newton_step(
@@ -95,7 +236,7 @@ def gauss_newton_step(
     pre: Mapping[int, tuple[FloatArray, FloatArray, FloatArray]],
     ref: int,
     pairs: Sequence[PairMotion],
-    lin: Sequence[Linearisation],
+    lin: Linearisation,
     dc: FloatArray,
     camera: CameraModel,
     window: _Window,
@@ -107,18 +248,25 @@ def gauss_newton_step(
     """
     s_ref, gx_ref, gy_ref = pre[ref]
     h, w = s_ref.shape
-    good = np.isfinite(inv_range) & (inv_range > 0)
-    fill = float(np.median(inv_range[good])) if good.any() else 1.0
-    r = (1.0 / np.where(good, np.clip(inv_range, q_lo, None), fill)).astype(np.float32)  # current range
-    q = 1.0 / r
-    deltas, stds = [], []
-    outside = np.ones((h, w), dtype=bool)
-    for pair, (N, WNN, std) in zip(pairs, lin, strict=True):
-        e, inside = warped_residual(pre[pair.k][0], s_ref, gx_ref, gy_ref, r, dc, pair.T_k_ref, camera)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            est = -window.sum(N * e) / WNN
-        deltas.append(np.where(inside, est, np.nan))
-        stds.append(np.where(inside, std, np.nan))
-        outside &= ~inside
-    delta, inv_std = fuse_inverse_range(deltas, stds)
-    return q + delta, inv_std, outside
+    inv_range = np.ascontiguousarray(inv_range, dtype=np.float32)
+    good = inv_range[np.isfinite(inv_range) & (inv_range > 0)]
+    fill = np.float32(np.median(good)) if good.size else np.float32(1.0)
+    q_lo32 = np.float32(q_lo)
+    model, prm = _projection(camera, (h, w))
+    N, WNN, std = lin
+    n = len(pairs)
+    maps = np.empty((n, 2, h, w), dtype=np.float32)
+    T_k_ref = np.ascontiguousarray([pair.T_k_ref for pair in pairs], dtype=np.float64)
+    _warp_maps(inv_range, q_lo32, fill, dc, T_k_ref, model, prm, maps)
+    warped = np.empty((n, h, w), dtype=np.float32)
+    for p, pair in enumerate(pairs):
+        cv2.remap(
+            pre[pair.k][0], maps[p, 0], maps[p, 1], cv2.INTER_LANCZOS4, dst=warped[p], borderMode=cv2.BORDER_REPLICATE
+        )
+    Ne = np.empty((n, h, w), dtype=np.float32)
+    inside = np.empty((n, h, w), dtype=np.bool_)
+    _residual_terms(warped, s_ref, gx_ref, gy_ref, N, inv_range, q_lo32, fill, dc, T_k_ref, model, prm, Ne, inside)
+    WNe = np.empty((n, h, w), dtype=np.float32)
+    for p in range(n):
+        window.sum(Ne[p], out=WNe[p])
+    return _step_and_fuse(inv_range, q_lo32, fill, WNe, WNN, std, inside)

@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calgraph.estimation.errors import InputError
+from calgraph.perception.flow_range._jit import device, kernel, prange
 from calgraph.perception.flow_range.motion import CameraVelocity
 
 __all__ = ["Invalid", "RangeResult", "fuse_inverse_range", "assemble_result"]
@@ -32,6 +33,15 @@ class Invalid(enum.IntFlag):
     TOO_FAR = 32  #: range beyond ``max_range_m``
     LOW_CONFIDENCE = 64  #: relative range standard deviation above ``max_rel_std``
     NONFINITE = 128  #: no estimate (non-finite derivatives or motion field)
+
+
+# The bits as plain ints, for the kernels.
+_BORDER, _NO_TEXTURE, _APERTURE, _NEAR_FOE = (
+    int(b) for b in (Invalid.BORDER, Invalid.NO_TEXTURE, Invalid.APERTURE, Invalid.NEAR_FOE)
+)
+_NOT_POSITIVE, _TOO_FAR, _LOW_CONFIDENCE, _NONFINITE = (
+    int(b) for b in (Invalid.NOT_POSITIVE, Invalid.TOO_FAR, Invalid.LOW_CONFIDENCE, Invalid.NONFINITE)
+)
 
 
 @dataclass(frozen=True)
@@ -69,32 +79,129 @@ class RangeResult:
         return {str(r.name).lower(): int(np.count_nonzero(self.reasons & int(r))) for r in Invalid}
 
 
+@device
+def fuse_add(num: Any, den: Any, x: Any, s: Any, one: Any) -> tuple[Any, Any]:
+    """Add the estimate ``x`` with std ``s`` to the running sums ``sum w x`` and ``sum w``, ``w = 1 / s^2``.
+
+    Left out (the sums returned as they are) unless ``x`` and ``s`` are finite and ``s > 0``. ``one``: 1 in
+    the dtype of the sums. (Comparisons instead of ``isfinite`` and ``and``: they keep the loops vectorisable.)
+    """
+    ok = (abs(x) < np.inf) & (s > 0) & (s < np.inf)
+    wgt = one / (s * s)
+    if ok:
+        num = num + wgt * x
+        den = den + wgt
+    return num, den
+
+
+@device
+def fuse_final(num: Any, den: Any, one: Any) -> tuple[Any, Any]:
+    """The fused estimate ``num / den`` and its std ``1 / sqrt(den)``; NaN, NaN without an estimate (``den`` 0)."""
+    zero = one - one
+    nan = zero / zero  # NaN in the dtype of the sums
+    fused, std = num / den, one / np.sqrt(den)
+    if not den > 0:
+        fused, std = nan, nan
+    return fused, std
+
+
+@device
+def nan_to_num32(x: Any) -> Any:
+    """``numpy.nan_to_num`` of a float32: NaN -> 0, +-inf -> +-float32 max."""
+    big = np.float32(3.4028235e38)
+    y = x
+    if x != x:
+        y = np.float32(0.0)
+    if x == np.inf:
+        y = big
+    if x == -np.inf:
+        y = -big
+    return y
+
+
+@kernel
+def _fuse_kernel(x: FloatArray, s: FloatArray) -> tuple[FloatArray, FloatArray]:
+    n_est, n = x.shape
+    fused = np.empty(n, dtype=np.float64)
+    std = np.empty(n, dtype=np.float64)
+    for i in prange(n):
+        num, den = 0.0, 0.0
+        for p in range(n_est):
+            num, den = fuse_add(num, den, x[p, i], s[p, i], 1.0)
+        fused[i], std[i] = fuse_final(num, den, 1.0)
+    return fused, std
+
+
 def fuse_inverse_range(inv_ranges: Sequence[ArrayLike], inv_stds: Sequence[ArrayLike]) -> tuple[FloatArray, FloatArray]:
     """Inverse-variance weighted mean of inverse-range estimates (each (H, W), 1/m) and its standard deviation.
 
     Estimates that are NaN or have non-positive/non-finite std are left out
     per pixel; a pixel with no estimate gets NaN. The estimates are treated
     as independent (pairs sharing a reference frame are not quite: the fused
-    std is then somewhat optimistic).
+    std is then somewhat optimistic). Shapes broadcast; the result is float64.
     """
     if len(inv_ranges) == 0 or len(inv_ranges) != len(inv_stds):
         raise InputError("need one std per inverse-range estimate, and at least one", field="inv_ranges")
-    num = None
-    den = None
-    for x, s in zip(inv_ranges, inv_stds, strict=True):
-        xa = np.asarray(x)
-        sa = np.asarray(s)
-        if not np.issubdtype(xa.dtype, np.floating):
-            xa = xa.astype(float)
-        ok = np.isfinite(xa) & np.isfinite(sa) & (sa > 0)
-        w = np.where(ok, 1.0 / np.where(ok, sa, 1.0) ** 2, 0.0)
-        num = w * np.where(ok, xa, 0.0) if num is None else num + w * np.where(ok, xa, 0.0)
-        den = w if den is None else den + w
-    assert num is not None and den is not None
-    with np.errstate(divide="ignore", invalid="ignore"):
-        fused = np.where(den > 0, num / den, np.nan)
-        std = np.where(den > 0, 1.0 / np.sqrt(den), np.nan)
-    return fused, std
+    arrays = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (*inv_ranges, *inv_stds)))
+    shape = arrays[0].shape
+    n = len(inv_ranges)
+    x = np.stack([a.ravel() for a in arrays[:n]])
+    s = np.stack([a.ravel() for a in arrays[n:]])
+    fused, std = _fuse_kernel(x, s)
+    return fused.reshape(shape), std.reshape(shape)
+
+
+@kernel
+def _masks_kernel(
+    inv_range: Image,
+    inv_std: Image,
+    outside: NDArray[np.bool_],
+    texture: Image,
+    cos2_best: Image,
+    sin_foe_best: Image,
+    thresholds: Image,
+    sin_foe_min: float,
+    margin: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.uint16]]:
+    """Range, relative std, confidence (float64, from float32 arithmetic) and :class:`Invalid` bits per pixel.
+
+    ``thresholds`` float32: texture, aperture cosine^2, range, relative std.
+    """
+    h, w = inv_range.shape
+    range_m = np.empty((h, w), dtype=np.float64)
+    rel_std = np.empty((h, w), dtype=np.float64)
+    confidence = np.empty((h, w), dtype=np.float64)
+    reasons = np.empty((h, w), dtype=np.uint16)
+    tex_min, cos2_min, range_max, rel_max = thresholds[0], thresholds[1], thresholds[2], thresholds[3]
+    one = np.float32(1.0)
+    nan, inf, zero = np.float32(np.nan), np.float32(np.inf), np.float32(0.0)
+    for i in prange(h):
+        for j in range(w):
+            q, s = inv_range[i, j], inv_std[i, j]
+            # comparisons, not isfinite and and/or: the loop stays vectorisable; NaN compares False
+            border = (i < margin) | (i >= h - margin) | (j < margin) | (j >= w - margin) | outside[i, j]
+            finite = (abs(q) < inf) & (abs(s) < inf)
+            positive = finite & (q > 0)
+            r = one / q
+            rs = s / q
+            if not positive:
+                r, rs = nan, inf
+            bits = (
+                _BORDER * border
+                | _NO_TEXTURE * (texture[i, j] < tex_min)
+                | _APERTURE * (cos2_best[i, j] < cos2_min)
+                | _NEAR_FOE * (sin_foe_best[i, j] < sin_foe_min)
+                | _NONFINITE * (not finite)
+                | _NOT_POSITIVE * (finite & (q <= 0))
+                | _TOO_FAR * ((abs(r) < inf) & (r > range_max))
+                | _LOW_CONFIDENCE * (not rs <= rel_max)
+            )
+            reasons[i, j] = bits
+            rel_std[i, j] = rs
+            conf = one / (one + (rs if abs(rs) < inf else zero))
+            range_m[i, j] = r if bits == 0 else nan
+            confidence[i, j] = conf if bits == 0 else zero
+    return range_m, rel_std, confidence, reasons
 
 
 def assemble_result(
@@ -138,30 +245,27 @@ def assemble_result(
     ref, pairs, noise_sigma, velocities
         Carried into the :class:`RangeResult`.
     """
-    h, w = inv_range.shape
-    reasons = np.zeros((h, w), dtype=np.uint16)
-    border = np.ones((h, w), dtype=bool)
-    border[margin : h - margin, margin : w - margin] = False
-    reasons[border | outside] |= np.uint16(Invalid.BORDER)
-    reasons[texture < (min_texture_sigmas**2) * 2.0 * var_g] |= np.uint16(Invalid.NO_TEXTURE)
-    reasons[cos2_best < math.cos(math.radians(max_aperture_deg)) ** 2] |= np.uint16(Invalid.APERTURE)
-    reasons[sin_foe_best < math.sin(math.radians(foe_min_deg))] |= np.uint16(Invalid.NEAR_FOE)
-    finite = np.isfinite(inv_range) & np.isfinite(inv_std)
-    reasons[~finite] |= np.uint16(Invalid.NONFINITE)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        reasons[finite & (inv_range <= 0)] |= np.uint16(Invalid.NOT_POSITIVE)
-        range_raw = np.where(finite & (inv_range > 0), 1.0 / inv_range, np.nan)
-        rel_std = np.where(finite & (inv_range > 0), inv_std / inv_range, np.inf)
-    reasons[np.isfinite(range_raw) & (range_raw > max_range_m)] |= np.uint16(Invalid.TOO_FAR)
-    reasons[~(rel_std <= max_rel_std)] |= np.uint16(Invalid.LOW_CONFIDENCE)
+    with np.errstate(over="ignore"):  # a threshold beyond float32 is infinite there
+        thresholds = np.array(
+            [
+                (min_texture_sigmas**2) * 2.0 * var_g,
+                math.cos(math.radians(max_aperture_deg)) ** 2,
+                max_range_m,
+                max_rel_std,
+            ],
+            dtype=np.float32,  # compared in float32 like the float32 images
+        )
+    sin_foe_min = math.sin(math.radians(foe_min_deg))
+    range_m, rel_std, confidence, reasons = _masks_kernel(
+        inv_range, inv_std, outside, texture, cos2_best, sin_foe_best, thresholds, sin_foe_min, margin
+    )
     valid = reasons == 0
-    confidence = np.where(valid, 1.0 / (1.0 + np.where(np.isfinite(rel_std), rel_std, 0.0)), 0.0)
     return RangeResult(
-        range_m=np.where(valid, range_raw, np.nan).astype(float),
+        range_m=range_m,
         inv_range_per_m=inv_range.astype(float),
         inv_range_std_per_m=inv_std.astype(float),
-        rel_std=rel_std.astype(float),
-        confidence=confidence.astype(float),
+        rel_std=rel_std,
+        confidence=confidence,
         valid=valid,
         reasons=reasons,
         ref=ref,

@@ -176,3 +176,18 @@ def test_bad_input_is_named(planes):
         range_from_flow(planes.frames, cam, T_world_cam=planes.T_world_cam[:3])
     with pytest.raises(InputError, match="3x3"):
         camera_model(K=np.eye(2))
+
+
+@pytest.mark.parametrize(
+    "shape, kw", [((120, 160), {}), ((120, 160), {"pyramid_levels": 3, "iterations": 2}), ((40, 30), {"iterations": 0})]
+)
+def test_step_callback_is_called_count_steps_times(shape, kw):
+    from calgraph.perception.flow_range.estimate import count_steps
+
+    rng = np.random.default_rng(0)
+    frames = rng.random((3, *shape))
+    K = np.array([[100.0, 0.0, shape[1] / 2], [0.0, 100.0, shape[0] / 2], [0.0, 0.0, 1.0]])
+    seen: list[str] = []
+    range_from_flow(frames, camera_model(K=K), T_world_cam=_poses_along([0.02, 0.0, 0.0]), step=seen.append, **kw)
+    assert len(seen) == count_steps(shape, **kw)
+    assert seen[-1].endswith("masks") and seen[-1].startswith(f"{shape[1]}x{shape[0]}")
