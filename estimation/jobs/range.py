@@ -41,7 +41,6 @@ from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
 from calgraph.estimation.state.layout import log_range
 from calgraph.estimation.state.store import SharedState
-from calgraph.perception.flow_range import range_from_flow
 
 __all__ = ["range_image", "load_npz", "save_range_npy"]
 
@@ -233,8 +232,18 @@ def range_image(
         cam = camera_model(K=seq.K) if seq.K is not None else camera_model(theta=seq.theta, phi=seq.phi)
         data = {"frames": seq.frames, "T_world_cam": seq.T_world_cam, "camera": cam, "range_m": seq.range_m}
         source = f"dataset {dataset} (seed {ctx.seed})"
+    # compiled kernels: imported here, not for --help
+    from calgraph.perception.flow_range.estimate import count_steps, range_from_flow
+
     images, T, cam = data["frames"], data["T_world_cam"], data["camera"]
     ctx.log(f"range from flow: {source}, {images.shape[0]} frames of {images.shape[2]}x{images.shape[1]} px")
+    n_steps = count_steps(images.shape[1:], iterations=iterations, pyramid_levels=pyramid)
+    bar = iter(ctx.progress(range(n_steps), total=n_steps, desc="range from flow"))
+    next(bar, None)
+
+    def step(_: str) -> None:
+        next(bar, None)
+
     t0 = time.perf_counter()
     result = range_from_flow(
         images,
@@ -248,8 +257,10 @@ def range_image(
         pyramid_levels=pyramid,
         noise_sigma=noise_sigma,
         max_rel_std=max_rel_std,
+        step=step,
     )
     est_s = time.perf_counter() - t0
+    ctx.log(f"range from flow: estimated in {est_s:.2f} s, {100 * result.valid_fraction:.1f} % valid; recording")
     pts = log_range(ctx.state, images, result, cam, T)
     valid_ranges = result.range_m[result.valid]
     out: dict[str, Any] = {

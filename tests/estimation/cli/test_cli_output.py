@@ -66,7 +66,8 @@ def test_the_range_job_labels_its_rendering_bar_with_its_size() -> None:
         return iter(items)
 
     range_image(size="64x48", frames=3, progress=record)
-    assert bars == [("rendering 3 frames of 64x48 px", 3, 3)]
+    # then the estimate's own bar: 2 pyramid levels, each derivatives + 1 warped step + masks
+    assert bars == [("rendering 3 frames of 64x48 px", 3, 3), ("range from flow", 6, 6)]
 
 
 def test_the_mapmerge_sweep_labels_its_bar_with_the_number_of_thresholds() -> None:
