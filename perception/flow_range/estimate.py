@@ -285,7 +285,7 @@ def range_from_flow(
     Tw = check_motion_inputs(n, ref, max_gap, iterations, smoothing_sigma_px, window_sigma_px, T_world_cam, velocity)
     dc, J = _rays_and_jacobian(camera, (h, w))  # float32 inside: image noise >> 1e-7
     dc, J = dc.astype(np.float32, copy=False), J.astype(np.float32, copy=False)
-    pairs = pair_motions(camera, dc, J, n, ref, max_gap, Tw, velocity)
+    pairs = pair_motions(camera, dc, J, n, ref, max_gap, Tw, velocity, rotational=start is None)
     sigma_n = float(noise_sigma) if noise_sigma is not None else estimate_noise_sigma(f[ref])
     if not (math.isfinite(sigma_n) and sigma_n > 0):
         raise InputError(f"noise_sigma must be finite and > 0, got {noise_sigma}", field="noise_sigma")

@@ -85,38 +85,41 @@ def _general_flow_at(
 
 
 @kernel
-def _general_flow_kernel(J: FloatArray, d: FloatArray, omega: FloatArray, v: FloatArray) -> FloatArray:
-    """(P, 4, H, W) rotational (col, row) and translational (col, row) flow of P motions, in the dtype of ``J``.
+def _general_flow_kernel(J: FloatArray, d: FloatArray, omega: FloatArray, v: FloatArray, planes: int) -> FloatArray:
+    """(P, 4, H, W) rotational (col, row) and translational (col, row) flow of P motions, in the dtype of ``J``;
+    with ``planes`` 2 only the translational flow, (P, 2, H, W).
 
     ``omega``, ``v`` (P, 3) in that dtype.
     """
     h, w = d.shape[1], d.shape[2]
     n = omega.shape[0]
-    out = np.empty((n, 4, h, w), dtype=J.dtype)
+    out = np.empty((n, planes, h, w), dtype=J.dtype)
     for i in prange(h):
         for j in range(w):
             for p in range(n):
                 r0, r1, t0, t1 = _general_flow_at(J, d, omega[p], v[p], i, j)
-                out[p, 0, i, j] = r0
-                out[p, 1, i, j] = r1
-                out[p, 2, i, j] = t0
-                out[p, 3, i, j] = t1
+                if planes == 4:
+                    out[p, 0, i, j] = r0
+                    out[p, 1, i, j] = r1
+                out[p, planes - 2, i, j] = t0
+                out[p, planes - 1, i, j] = t1
     return out
 
 
 @kernel
-def _pinhole_flow_kernel(fsf: FloatArray, xy: FloatArray, omega: FloatArray, v: FloatArray) -> FloatArray:
+def _pinhole_flow_kernel(fsf: FloatArray, xy: FloatArray, omega: FloatArray, v: FloatArray, planes: int) -> FloatArray:
     """Pinhole special case of the flow (Longuet-Higgins & Prazdny 1980), float32, from normalised coordinates.
 
     ``fsf`` (3,) float32 ``(fx, skew, fy)``; ``xy`` (2, H, W) float32 ``(xn, yn) = (x/z, y/z)``;
     ``omega``, ``v`` (P, 3) float32, one row per motion. Normalised flow: rotational
     ``(xn yn wx - (1 + xn^2) wy + yn wz, (1 + yn^2) wx - xn yn wy - xn wz)``, translational
     ``(-vx + xn vz, -vy + yn vz) / Z`` with ``1/Z = sqrt(1 + xn^2 + yn^2) / range``. Returns (P, 4, H, W)
-    rotational (col, row) and translational (col, row) pixel flow.
+    rotational (col, row) and translational (col, row) pixel flow; with ``planes`` 2 only the translational
+    flow, (P, 2, H, W).
     """
     h, w = xy.shape[1], xy.shape[2]
     n = omega.shape[0]
-    out = np.empty((n, 4, h, w), dtype=np.float32)
+    out = np.empty((n, planes, h, w), dtype=np.float32)
     one = np.float32(1.0)
     fx, sk, fy = fsf[0], fsf[1], fsf[2]
     for i in prange(h):
@@ -127,14 +130,15 @@ def _pinhole_flow_kernel(fsf: FloatArray, xy: FloatArray, omega: FloatArray, v: 
             for p in range(n):
                 wx, wy, wz = omega[p, 0], omega[p, 1], omega[p, 2]
                 vx, vy, vz = v[p, 0], v[p, 1], v[p, 2]
-                r0 = xyn * wx - (one + xn * xn) * wy + yn * wz
-                r1 = (one + yn * yn) * wx - xyn * wy - xn * wz
+                if planes == 4:
+                    r0 = xyn * wx - (one + xn * xn) * wy + yn * wz
+                    r1 = (one + yn * yn) * wx - xyn * wy - xn * wz
+                    out[p, 0, i, j] = fx * r0 + sk * r1
+                    out[p, 1, i, j] = fy * r1
                 t0 = (xn * vz - vx) * scale
                 t1 = (yn * vz - vy) * scale
-                out[p, 0, i, j] = fx * r0 + sk * r1
-                out[p, 1, i, j] = fy * r1
-                out[p, 2, i, j] = fx * t0 + sk * t1
-                out[p, 3, i, j] = fy * t1
+                out[p, planes - 2, i, j] = fx * t0 + sk * t1
+                out[p, planes - 1, i, j] = fy * t1
     return out
 
 
@@ -153,7 +157,7 @@ def motion_field(
     omega = np.asarray(velocity.omega, dtype=float).reshape(3)
     v = np.asarray(velocity.v, dtype=float).reshape(3)
     Jc = np.ascontiguousarray(np.moveaxis(J, (-2, -1), (0, 1)))
-    out = _general_flow_kernel(Jc, np.ascontiguousarray(np.moveaxis(d, -1, 0)), omega[None], v[None])[0]
+    out = _general_flow_kernel(Jc, np.ascontiguousarray(np.moveaxis(d, -1, 0)), omega[None], v[None], 4)[0]
     return np.stack([out[0], out[1]], axis=-1), np.stack([out[2], out[3]], axis=-1)
 
 
@@ -163,8 +167,10 @@ class PairMotion:
 
     ``velocity``: the body twist of the pair; ``T_k_ref`` (4, 4) maps
     reference-camera points into camera k; ``flow`` (4, H, W) float32: the (col, row)
-    rotational flow and the (col, row) translational flow per unit inverse range, px
-    (the pairs' flows are the slices of one (P, 4, H, W) array, :func:`stacked_flows`).
+    rotational flow and the (col, row) translational flow per unit inverse range, px, or only
+    the translational flow (2, H, W) when the closed form does not run (the warped steps need no
+    more). The translational flow is always ``flow[-2:]``; the pairs' flows are the slices of
+    one (P, 4 or 2, H, W) array, :func:`stacked_flows`.
     """
 
     k: int
@@ -182,6 +188,8 @@ def pair_motions(
     max_gap: int,
     T_world_cam: FloatArray | None,
     velocity: CameraVelocity | None,
+    *,
+    rotational: bool = True,
 ) -> list[PairMotion]:
     """The motion and flow components of every pair (ref, k), ``0 < |k - ref| <= max_gap``, that translates.
 
@@ -197,6 +205,8 @@ def pair_motions(
     T_world_cam, velocity
         Exactly one: (T, 4, 4) camera poses (pair motion ``log(T_r_k)``), or the
         constant per-frame twist (pair motion ``(k - r)`` times it).
+    rotational
+        False: the translational flow only (see :class:`PairMotion`).
 
     Raises
     ------
@@ -225,9 +235,9 @@ def pair_motions(
         v32 = np.array([np.asarray(vel.v) for _, vel, _ in moving], dtype=np.float32)
         if isinstance(camera, PinholeCamera):
             fsf = np.array([camera.K[0, 0], camera.K[0, 1], camera.K[1, 1]], dtype=np.float32)
-            flows = _pinhole_flow_kernel(fsf, J, omega32, v32)
+            flows = _pinhole_flow_kernel(fsf, J, omega32, v32, 4 if rotational else 2)
         else:
-            flows = _general_flow_kernel(J, dc, omega32, v32)
+            flows = _general_flow_kernel(J, dc, omega32, v32, 4 if rotational else 2)
         pairs = [PairMotion(k, vel, invert_transform(T), flows[p]) for p, (k, vel, T) in enumerate(moving)]
     if not pairs:
         raise DegenerateError(
@@ -239,7 +249,7 @@ def pair_motions(
 
 
 def stacked_flows(pairs: Sequence[PairMotion]) -> FloatArray:
-    """The pairs' flows as one (P, 4, H, W) array (the array :func:`pair_motions` made, else a stacked copy)."""
+    """The pairs' flows as one (P, 4 or 2, H, W) array (the array :func:`pair_motions` made, else a stacked copy)."""
     base = pairs[0].flow.base
     if (
         isinstance(base, np.ndarray)

@@ -36,36 +36,39 @@ Linearisation = tuple[FloatArray, FloatArray, FloatArray]
 
 @kernel
 def _linearisation_terms(
-    gx: FloatArray, gy: FloatArray, flows: FloatArray, var_It: np.float32, out: FloatArray
+    gx: FloatArray, gy: FloatArray, flows: FloatArray, var_It: np.float32, N: FloatArray, out: FloatArray
 ) -> None:
-    """Into ``out`` (P, 4, H, W) float32, per pair: ``N = g . u_trans_unit``, ``N^2``, ``N^2 var_It`` and
-    ``|g|^2 |u_trans_unit|^2``; ``flows`` (P, 4, H, W) from :func:`~.motion.stacked_flows`."""
+    """Per pair ``N = g . u_trans_unit`` into ``N`` (P, H, W) and ``N^2``, ``N^2 var_It`` and
+    ``|g|^2 |u_trans_unit|^2`` into ``out`` (P, 3, H, W), float32; ``flows`` from :func:`~.motion.stacked_flows`."""
     h, w = gx.shape
+    t0, t1 = flows.shape[1] - 2, flows.shape[1] - 1
     for i in prange(h):
         for j in range(w):
             g0, g1 = gx[i, j], gy[i, j]
             for p in range(flows.shape[0]):
-                b0, b1 = flows[p, 2, i, j], flows[p, 3, i, j]
-                N = g0 * b0 + g1 * b1
-                NN = N * N
-                out[p, 0, i, j] = N
-                out[p, 1, i, j] = NN
-                out[p, 2, i, j] = NN * var_It
-                out[p, 3, i, j] = (g0 * g0 + g1 * g1) * (b0 * b0 + b1 * b1)
+                b0, b1 = flows[p, t0, i, j], flows[p, t1, i, j]
+                Np = g0 * b0 + g1 * b1
+                NN = Np * Np
+                N[p, i, j] = Np
+                out[p, 0, i, j] = NN
+                out[p, 1, i, j] = NN * var_It
+                out[p, 2, i, j] = (g0 * g0 + g1 * g1) * (b0 * b0 + b1 * b1)
 
 
 @kernel
-def _linearisation_std(sums: FloatArray, corr: np.float32, cos2_best: FloatArray, std: FloatArray) -> None:
+def _linearisation_std(
+    WNN: FloatArray, sums: FloatArray, corr: np.float32, cos2_best: FloatArray, std: FloatArray
+) -> None:
     """Per pair ``std = sqrt(corr W2[N^2 var_It]) / W[N^2]`` into ``std`` (P, H, W); ``cos2_best`` raised to
-    ``W[N^2] / W[|g|^2 |u|^2]``. ``sums`` (P, 3, H, W): ``W[N^2]``, ``W2[N^2 var_It]``, ``W[|g|^2 |u|^2]``."""
+    ``W[N^2] / W[|g|^2 |u|^2]``. ``WNN`` (P, H, W) ``W[N^2]``, ``sums`` (P, 2, H, W): ``W2[N^2 var_It]``,
+    ``W[|g|^2 |u|^2]``."""
     h, w = cos2_best.shape
     for i in prange(h):
         for j in range(w):
             best = cos2_best[i, j]
             for p in range(sums.shape[0]):
-                WNN = sums[p, 0, i, j]
-                std[p, i, j] = np.sqrt(corr * sums[p, 1, i, j]) / WNN
-                best = max(best, nan_to_num32(WNN / sums[p, 2, i, j]))
+                std[p, i, j] = np.sqrt(corr * sums[p, 0, i, j]) / WNN[p, i, j]
+                best = max(best, nan_to_num32(WNN[p, i, j] / sums[p, 1, i, j]))
             cos2_best[i, j] = best
 
 
@@ -83,17 +86,17 @@ def linearise(
     """
     h, w = gx_ref.shape
     n = len(pairs)
-    terms = np.empty((n, 4, h, w), dtype=np.float32)
-    sums = np.empty((n, 3, h, w), dtype=np.float32)
-    std = np.empty((n, h, w), dtype=np.float32)
+    N, WNN, std = (np.empty((n, h, w), dtype=np.float32) for _ in range(3))
+    terms = np.empty((n, 3, h, w), dtype=np.float32)
+    sums = np.empty((n, 2, h, w), dtype=np.float32)
     cos2_best = np.ascontiguousarray(cos2_best, dtype=np.float32)
-    _linearisation_terms(gx_ref, gy_ref, stacked_flows(pairs), np.float32(var_It), terms)
+    _linearisation_terms(gx_ref, gy_ref, stacked_flows(pairs), np.float32(var_It), N, terms)
     for p in range(n):
-        window.sum(terms[p, 1], out=sums[p, 0])
-        window.sum_sq(terms[p, 2], out=sums[p, 1])
-        window.sum(terms[p, 3], out=sums[p, 2])
-    _linearisation_std(sums, np.float32(window.corr), cos2_best, std)
-    return (np.ascontiguousarray(terms[:, 0]), np.ascontiguousarray(sums[:, 0]), std), cos2_best
+        window.sum(terms[p, 0], out=WNN[p])
+        window.sum_sq(terms[p, 1], out=sums[p, 0])
+        window.sum(terms[p, 2], out=sums[p, 1])
+    _linearisation_std(WNN, sums, np.float32(window.corr), cos2_best, std)
+    return (N, WNN, std), cos2_best
 
 
 @device

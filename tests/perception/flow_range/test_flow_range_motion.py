@@ -24,7 +24,9 @@ def test_pinhole_fast_path_matches_the_general_jacobian():
     np.testing.assert_allclose(xy[0], (cols - 80.0 - 0.3 * xy[1]) / 150.0, rtol=1e-6, atol=1e-7)
     fsf = np.array([150.0, 0.3, 148.0], dtype=np.float32)
     omega, v = np.asarray(OMEGA, np.float32)[None], np.asarray(V, np.float32)[None]
-    flow = _pinhole_flow_kernel(fsf, xy, omega, v)[0]  # Longuet-Higgins & Prazdny, float32
+    flow = _pinhole_flow_kernel(fsf, xy, omega, v, 4)[0]  # Longuet-Higgins & Prazdny, float32
     scale = np.abs(rot).max() + np.abs(trans).max()
     for a, b in ((rot[..., 0], flow[0]), (rot[..., 1], flow[1]), (trans[..., 0], flow[2]), (trans[..., 1], flow[3])):
         assert np.abs(a - b).max() < 1e-6 * scale
+    # without the rotational part: the same translational flow
+    np.testing.assert_array_equal(_pinhole_flow_kernel(fsf, xy, omega, v, 2)[0], flow[2:])
