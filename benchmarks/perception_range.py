@@ -9,6 +9,11 @@ consistency and the triangulation geometry (std(1/rho) = sigma_flow / |d pixel /
 Methods are compared at matched valid shares: each keeps its own
 most-confident pixels.
 
+Speed is measured with 1 and with 2 threads (``numba.set_num_threads`` for our kernels and
+``cv2.setNumThreads`` for OpenCV: our filters and warps and the peer's DIS alike), and the one-off
+cost of the first call in a fresh process: compiling the kernels (empty numba cache) or loading
+them from the cache.
+
 Run: ``python benchmarks/perception_range.py [--quick]``; prints markdown tables
 and saves ``docs/img/perception_range.png``.
 """
@@ -16,10 +21,15 @@ and saves ``docs/img/perception_range.png``.
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import cv2
+import numba
 import numpy as np
 
 from calgraph.datasets.flow_synth import make_sequence
@@ -99,6 +109,39 @@ def at_fraction(err: np.ndarray, conf: np.ndarray, valid: np.ndarray, fraction: 
         return float("nan")
     order = np.argsort(-np.where(valid, conf, -np.inf), axis=None)[:n]
     return float(np.median(err.ravel()[order]))
+
+
+_FIRST_CALL = """
+import time
+t0 = time.perf_counter()
+from calgraph.datasets.flow_synth import make_sequence
+from calgraph.estimation.geometry import camera_model
+from calgraph.perception.flow_range import range_from_flow
+t_import = time.perf_counter() - t0
+seq = make_sequence("spheres", seed=0, frames=3)
+cam = camera_model(K=seq.K)
+t0 = time.perf_counter()
+range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam)
+first = time.perf_counter() - t0
+t0 = time.perf_counter()
+range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam)
+print(t_import, first, time.perf_counter() - t0)
+"""
+
+
+def first_call_costs() -> dict[str, tuple[float, float]]:
+    """One-off costs of a fresh process, s: (import, first call minus a later call), with an empty numba
+    cache (the kernels compile) and again with the cache it left (they load)."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("empty cache (compile)", "warm cache (load)"):
+            res = subprocess.run(
+                [sys.executable, "-c", _FIRST_CALL], env=env, capture_output=True, text=True, check=True
+            )
+            t_import, first, later = (float(x) for x in res.stdout.split())
+            out[label] = (t_import, first - later)
+    return out
 
 
 def fmt(x: float) -> str:
@@ -254,34 +297,68 @@ def main() -> None:
     w, h = (320, 240) if args.quick else (640, 480)
     seq = make_sequence("spheres", seed=0, width=w, height=h, frames=3, supersample=2)
     cam = camera_model(K=seq.K)
-    times: dict[str, list[float]] = {k: [] for k in list(presets) + list(peers)}
-    flow_only: dict[str, list[float]] = {k: [] for k in peers}
-    for _ in range(5):  # interleaved, so load changes on the shared machine hit every method alike
-        for name, kw in presets.items():
-            t0 = time.perf_counter()
-            range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam, **kw)
-            times[name].append(time.perf_counter() - t0)
-        for name, partners in peers.items():
-            t0 = time.perf_counter()
-            _, _, ft = dis_range(seq.frames, seq.K, seq.T_world_cam, partners=partners, with_conf=False)
-            times[name].append(time.perf_counter() - t0)
-            flow_only[name].append(ft)
     mp = w * h / 1e6
     ref_name = "DIS medium flow + triangulation (2 pairs)"
-    md = np.median(times[ref_name]) / mp
-    print(f"\n## Speed and accuracy per method (time: {w}x{h}, 3 frames, median of 5 interleaved runs, same run)\n")
+    threads0 = (numba.get_num_threads(), cv2.getNumThreads())
+    repeats = 5 if args.quick else 9
+    by_threads: dict[int, tuple[dict[str, list[float]], dict[str, list[float]]]] = {}
+    for n_threads in (1, 2):
+        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
+        cv2.setNumThreads(n_threads)
+        times: dict[str, list[float]] = {k: [] for k in list(presets) + list(peers)}
+        flow_only: dict[str, list[float]] = {k: [] for k in peers}
+        for kw in presets.values():  # warm: the kernels are compiled (or loaded) once per process
+            range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam, **kw)
+        for _ in range(repeats):  # interleaved, so load changes on the shared machine hit every method alike
+            for name, kw in presets.items():
+                t0 = time.perf_counter()
+                range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam, **kw)
+                times[name].append(time.perf_counter() - t0)
+            for name, partners in peers.items():
+                t0 = time.perf_counter()
+                _, _, ft = dis_range(seq.frames, seq.K, seq.T_world_cam, partners=partners, with_conf=False)
+                times[name].append(time.perf_counter() - t0)
+                flow_only[name].append(ft)
+        by_threads[n_threads] = (times, flow_only)
+    numba.set_num_threads(threads0[0])
+    cv2.setNumThreads(threads0[1])
+    jit = first_call_costs()
+    print(
+        f"\n## Speed and accuracy per method (time: {w}x{h}, 3 frames, median of {repeats} interleaved runs, "
+        "same run)\n"
+    )
     print("Accuracy: noise 0.005, both scenes, median over scenes and seeds. The peer's time is shown with and")
-    print("without its triangulation step (numpy, like ours); the ratio is against DIS + triangulation (2 pairs).\n")
-    print("| method | valid | median error | error at 50 % share | s / MP | ratio |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("without its triangulation step (numpy, like ours); the ratio is against DIS + triangulation (2 pairs)")
+    print("with the same number of threads.\n")
+    print(
+        "| method | valid | median error | error at 50 % share | 1 thread: s / MP | ratio | 2 threads: s / MP | ratio |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    md = {n: np.median(by_threads[n][0][ref_name]) / mp for n in by_threads}
     for name in list(presets) + list(peers):
         v, e, e50 = (float(np.median([row[i] for row in acc_rows[name]])) for i in range(3))
-        m = np.median(times[name]) / mp
-        print(f"| {name} | {100 * v:.1f} % | {fmt(e)} | {fmt(e50)} | {m:.3f} | {m / md:.2f} |")
+        cells = " | ".join(
+            f"{np.median(by_threads[n][0][name]) / mp:.3f} | {np.median(by_threads[n][0][name]) / mp / md[n]:.2f}"
+            for n in (1, 2)
+        )
+        print(f"| {name} | {100 * v:.1f} % | {fmt(e)} | {fmt(e50)} | {cells} |")
     for name in peers:
-        m = np.median(flow_only[name]) / mp
-        print(f"| {name.replace(' + triangulation', '')}: flow only | | | | {m:.3f} | {m / md:.2f} |")
-    print(f"\nThreads: OpenCV {cv2.getNumThreads()} (DIS and our filters/warps), numpy arithmetic single-threaded.")
+        cells = " | ".join(
+            f"{np.median(by_threads[n][1][name]) / mp:.3f} | {np.median(by_threads[n][1][name]) / mp / md[n]:.2f}"
+            for n in (1, 2)
+        )
+        print(f"| {name.replace(' + triangulation', '')}: flow only | | | | {cells} |")
+    load = os.getloadavg()
+    print(
+        f"\nThreads: numba ({numba.threading_layer()} layer) for our kernels and OpenCV for our filters and warps "
+        "and for the peer's DIS, set alike to 1 and to 2; the peer's triangulation is numpy (single-threaded). "
+        f"{os.cpu_count()} cores; load average {load[0]:.1f} after the run."
+    )
+    print("\nOne-off cost of a fresh process (160x120 default call; time beyond a later call), s:\n")
+    print("| numba cache | import | first call |")
+    print("| --- | --- | --- |")
+    for label, (t_import, extra) in jit.items():
+        print(f"| {label} | {t_import:.2f} | {extra:.2f} |")
 
     try:
         import matplotlib
