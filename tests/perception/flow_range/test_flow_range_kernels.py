@@ -122,3 +122,17 @@ def test_results_do_not_depend_on_the_number_of_threads():
         numba.set_num_threads(before)
     for name in FIELDS:
         np.testing.assert_array_equal(getattr(one, name), getattr(many, name))
+
+
+def test_concurrent_calls_from_threads_give_the_same_results():
+    # e.g. dask workers as threads (calgraph batch --threads): the kernels release the GIL and share the pool
+    from concurrent.futures import ThreadPoolExecutor
+
+    frames, poses = _random_case(9, 48, 64)
+    cam = _pinhole(48, 64, np.random.default_rng(9))
+    want = range_from_flow(frames, cam, T_world_cam=poses)
+    with ThreadPoolExecutor(3) as ex:
+        got = list(ex.map(lambda _: range_from_flow(frames, cam, T_world_cam=poses), range(6)))
+    for g in got:
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(g, name), getattr(want, name))
