@@ -328,6 +328,94 @@ def speed_table(cells: dict[tuple[float, float, float], dict[str, Any]], levels:
     return "\n".join(lines)
 
 
+def speed_comparison(n: int = 20, sessions: int = 40, passes: int = 5, seed: int = 7) -> str:
+    """Interleaved timing of every method on the same sessions: median wall and CPU time, ratios to OpenCV's fastest.
+
+    Each pass runs every method once on every session, methods alternating, so a load change hits
+    all of them alike. CPU time (``time.thread_time``) is what the process itself spent: on a shared,
+    loaded machine the wall time of a ms-long call also counts the slices other processes get.
+    """
+    ds = [make_random_session(n, seed=seed + k) for k in range(sessions)]
+    quiet = {"covariance": False, "check_observability": False}
+    methods: dict[str, Callable[[HandEyeData], Any]] = {
+        "ours graph (pose, EIV)": lambda d: calibrate(d, **quiet),
+        "ours graph (pose, fixed hands)": lambda d: calibrate(d, errors_in_variables=False, **quiet),
+        "ours graph (pose, EIV), gtsam solver": lambda d: calibrate(d, solver="gtsam", **quiet),
+        "ours graph (pose, fixed hands), gtsam solver": lambda d: calibrate(
+            d, errors_in_variables=False, solver="gtsam", **quiet
+        ),
+    }
+    for m in LINEAR_METHODS:
+        methods[f"ours {m}"] = lambda d, m=m: solve_linear(d, m)
+    for m in CV_HE:
+        methods[f"OpenCV HE {m}"] = lambda d, m=m: opencv_hand_eye(d, m)
+    for m in CV_RW:
+        methods[f"OpenCV RW {m}"] = lambda d, m=m: opencv_robot_world(d, m)
+    for f in methods.values():  # warm-up: imports, the compiled kernel
+        f(ds[0])
+    wall: dict[str, list[float]] = {k: [] for k in methods}
+    cpu: dict[str, list[float]] = {k: [] for k in methods}
+    for _ in range(passes):
+        for d in ds:
+            for k, f in methods.items():
+                t0, c0 = time.perf_counter(), time.thread_time()
+                f(d)
+                cpu[k].append(time.thread_time() - c0)
+                wall[k].append(time.perf_counter() - t0)
+    mw = {k: float(np.median(v)) for k, v in wall.items()}
+    mc = {k: float(np.median(v)) for k, v in cpu.items()}
+    cv_w = min((k for k in mw if k.startswith("OpenCV")), key=lambda k: mw[k])
+    cv_c = min((k for k in mc if k.startswith("OpenCV")), key=lambda k: mc[k])
+    ours = "ours graph (pose, EIV)"
+    lines = [
+        f"**Speed** ({n} stations, {sessions} sessions x {passes} passes, methods interleaved; medians; "
+        f"load average {os.getloadavg()[0]:.2f} at the end)",
+        "",
+        "| method | wall (ms) | wall ratio to fastest OpenCV | CPU (ms) | CPU ratio to fastest OpenCV |",
+        "|---|---|---|---|---|",
+    ]
+    for k in sorted(mc, key=lambda k: mc[k]):
+        lines.append(
+            f"| {k} | {1e3 * mw[k]:.2f} | {mw[k] / mw[cv_w]:.1f} | {1e3 * mc[k]:.2f} | {mc[k] / mc[cv_c]:.1f} |"
+        )
+    lines += [
+        "",
+        f"One-stage solve (validation, closed-form start, LM, station residuals; no covariance): "
+        f"{1e3 * mw[ours]:.2f} ms wall, {1e3 * mc[ours]:.2f} ms CPU; fastest OpenCV method "
+        f"({cv_w}): {1e3 * mw[cv_w]:.2f} ms wall, ({cv_c}) {1e3 * mc[cv_c]:.2f} ms CPU; "
+        f"ratio {mw[ours] / mw[cv_w]:.1f}x wall, {mc[ours] / mc[cv_c]:.1f}x CPU.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def start_iterations(n: int = 20, sessions: int = 40, seed: int = 7) -> str:
+    """LM iterations of the one-stage solve from each closed-form start, and from its own optimum."""
+    ds = [make_random_session(n, seed=seed + k) for k in range(sessions)]
+    quiet = {"covariance": False, "check_observability": False}
+    its: dict[str, list[int]] = {}
+    for d in ds:
+        for m in LINEAR_METHODS:
+            its.setdefault(m, []).append(calibrate(d, init=m, **quiet).iterations)
+        ref = calibrate(d, **quiet)
+        from calgraph.estimation.handeye.pose_lm import solve_pose_graph
+
+        assert d.T_cam_target is not None
+        sig = np.array([d.sigmas.cam_rot_rad] * 3 + [d.sigmas.cam_trans_m] * 3)
+        hs = np.array([d.sigmas.hand_rot_rad] * 3 + [d.sigmas.hand_trans_m] * 3)
+        again = solve_pose_graph(d.setup, ref.X, ref.Y, d.T_base_hand, d.T_cam_target, sig, 1.0 / hs)
+        its.setdefault("the optimum's X, Y (hands at their measurements)", []).append(again.iterations)
+    lines = [
+        f"**Iterations by start** ({n} stations, {sessions} sessions; gtsam's LM stopping rule)",
+        "",
+        "| start | mean iterations | min | max |",
+        "|---|---|---|---|",
+    ]
+    for k, v in its.items():
+        lines.append(f"| {k} | {np.mean(v):.2f} | {min(v)} | {max(v)} |")
+    return "\n".join(lines) + "\n"
+
+
 def factor_overhead(n: int = 20, reps: int = 50) -> str:
     """Linearisation time of the station CustomFactors vs as many native BetweenFactorPose3 (same graph size)."""
     from calgraph.estimation.handeye import X_KEY, Y_KEY, build_graph, hand_key
@@ -368,6 +456,9 @@ def main() -> None:
     ap.add_argument("--png", default="docs/img/handeye_mc.png", help="plot of median error vs noise ('' for none)")
     ap.add_argument("--real-only", action="store_true", help="only the real-data spread table")
     ap.add_argument(
+        "--speed-only", action="store_true", help="only the interleaved speed comparison and the iterations by start"
+    )
+    ap.add_argument(
         "--speed",
         action="store_true",
         help="only the speed table: the full run's 20-station pose cells (same seeds)",
@@ -395,6 +486,10 @@ def main() -> None:
         for m in miss:
             print(f"- {m}")
         return
+    if args.speed_only:
+        print(speed_comparison())
+        print(start_iterations())
+        return
     if args.speed:
         from tqdm import tqdm
 
@@ -404,6 +499,8 @@ def main() -> None:
             for li, lv in enumerate(LEVELS):  # the 20-station pose cells of the full run, same seeds
                 cells[lv] = run_cell(20, lv, trials, args.seed + 100000 * 1 + 1000 * li, "pose", False, bar)
         print(speed_table(cells, LEVELS))
+        print(speed_comparison())
+        print(start_iterations())
         print(factor_overhead())
         return
     if args.real_only:
@@ -453,6 +550,7 @@ def main() -> None:
     print()
 
     print(speed_table(results[20], levels))
+    print(speed_comparison())
     print(factor_overhead() + "\n")
     print("**Real data** (spread of the predicted target pose T_base_target across stations)\n")
     print(real_data_table())

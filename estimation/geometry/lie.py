@@ -377,3 +377,146 @@ def relative_planar(a: ArrayLike, b: ArrayLike) -> FloatArray:
     dx, dy = b[0] - a[0], b[1] - a[1]
     yaw = np.arctan2(np.sin(b[2] - a[2]), np.cos(b[2] - a[2]))
     return np.array([c * dx + s * dy, -s * dx + c * dy, yaw])
+
+
+# --------------------------------------------------------------------------- SE(3) on stacks
+# gtsam's Pose3 Expmap/Logmap and their derivatives, vectorised over (K, ...) stacks (same maths,
+# same conventions: tangent (omega, v), rotation first, right Jacobians).
+
+_SERIES_BELOW = 0.2  # rad: below it the coefficients come from their Taylor series (no cancellation)
+_F = [float(math.factorial(k)) for k in range(20)]
+#: Taylor coefficients in th^2 (columns) of sin th / th, (1 - cos th) / th^2, (th - sin th) / th^3,
+#: (th^2 + 2 cos th - 2) / (2 th^4), (2 th - 3 sin th + th cos th) / (2 th^5) and
+#: (1 - (th / 2) cot(th / 2)) / th^2
+_COEFFS = ("a", "b", "c", "c2", "c3", "d")
+_SERIES = np.array(
+    [
+        [(-1) ** k / _F[2 * k + 1] for k in range(7)],
+        [(-1) ** k / _F[2 * k + 2] for k in range(7)],
+        [(-1) ** k / _F[2 * k + 3] for k in range(7)],
+        [(-1) ** k / _F[2 * k + 4] for k in range(7)],
+        [(-1) ** k * (k - 1) / _F[2 * k + 1] for k in range(2, 9)],
+        [1 / 12, 1 / 720, 1 / 30240, 1 / 1209600, 1 / 47900160, 0.0, 0.0],
+    ]
+).T  # (7 powers, 6 functions)
+_POWERS = np.arange(7)
+_GEN = np.zeros((3, 3, 3))  # hat(w) = w @ _GEN
+_GEN[0, 2, 1], _GEN[0, 1, 2], _GEN[1, 0, 2], _GEN[1, 2, 0], _GEN[2, 1, 0], _GEN[2, 0, 1] = 1, -1, 1, -1, 1, -1
+_VEE = (np.array([2, 0, 1]), np.array([1, 2, 0]))
+
+
+def _coefficients(th: FloatArray, cols: slice) -> FloatArray:
+    """(K, m) values of the :data:`_COEFFS` functions ``cols`` at the angles ``th`` (K,)."""
+    small = th < _SERIES_BELOW
+    out = None
+    if small.any():
+        out = np.power.outer(th * th, _POWERS) @ _SERIES[:, cols]
+        if small.all():
+            return out
+    t = np.where(small, 1.0, th)[:, None]
+    s, c = np.sin(t), np.cos(t)
+    direct = np.concatenate(
+        [
+            s / t,
+            (1.0 - c) / (t * t),
+            (t - s) / t**3,
+            (t * t + 2.0 * c - 2.0) / (2.0 * t**4),
+            (2.0 * t - 3.0 * s + t * c) / (2.0 * t**5),
+            (1.0 - t * s / (2.0 * (1.0 - c))) / (t * t),
+        ],
+        axis=1,
+    )[:, cols]
+    return direct if out is None else np.where(small[:, None], out, direct)
+
+
+def _skew_batch(w: FloatArray) -> FloatArray:
+    """(K, 3, 3) cross-product matrices of (K, 3) vectors."""
+    w = np.asarray(w, dtype=float)
+    return (w @ _GEN.reshape(3, 9)).reshape(*w.shape[:-1], 3, 3)
+
+
+def invert_transform_batch(T: ArrayLike) -> FloatArray:
+    """Inverses (K, 4, 4) of rigid transforms (K, 4, 4) (no validation)."""
+    T = np.asarray(T, dtype=float)
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def adjoint_batch(T: ArrayLike) -> FloatArray:
+    """(K, 6, 6) adjoints of (K, 4, 4) poses (:func:`adjoint` on a stack)."""
+    T = np.asarray(T, dtype=float)
+    R = T[..., :3, :3]
+    Ad = np.zeros((*T.shape[:-2], 6, 6))
+    Ad[..., :3, :3] = R
+    Ad[..., 3:, 3:] = R
+    Ad[..., 3:, :3] = _skew_batch(T[..., :3, 3]) @ R
+    return Ad
+
+
+def se3_exp_batch(xi: ArrayLike) -> FloatArray:
+    """(K, 4, 4) transforms of (K, 6) twists ``(omega, v)`` (gtsam's ``Pose3.Expmap`` on a stack)."""
+    xi = np.asarray(xi, dtype=float).reshape(-1, 6)
+    w = xi[:, :3]
+    abc = _coefficients(np.sqrt(np.einsum("ki,ki->k", w, w)), slice(0, 3))[:, :, None, None]
+    W = _skew_batch(w)
+    W2 = W @ W
+    T = np.zeros((len(xi), 4, 4))
+    T[:, :3, :3] = W * abc[:, 0] + W2 * abc[:, 1]
+    T[:, :3, 3] = np.einsum("kij,kj->ki", W * abc[:, 1] + W2 * abc[:, 2], xi[:, 3:]) + xi[:, 3:]
+    T[:, (0, 1, 2, 3), (0, 1, 2, 3)] += 1.0
+    return T
+
+
+def _so3_log_small(R: FloatArray) -> FloatArray | None:
+    """Rotation vectors (K, 3) of (K, 3, 3) rotations all below pi - 1e-6 rad, else None."""
+    v = (R - np.swapaxes(R, 1, 2))[:, _VEE[0], _VEE[1]]
+    c = 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0)
+    sn = 0.5 * np.sqrt(np.einsum("ki,ki->k", v, v))
+    th = np.arctan2(sn, c)
+    if th.max(initial=0.0) > np.pi - 1e-6:
+        return None
+    return (np.where(th < 1e-8, 0.5, th / (2.0 * np.where(sn < 1e-300, 1.0, sn))))[:, None] * v
+
+
+def se3_log_batch(T: ArrayLike) -> FloatArray:
+    """(K, 6) twists ``(omega, v)`` of (K, 4, 4) transforms (gtsam's ``Pose3.Logmap`` on a stack)."""
+    T = np.asarray(T, dtype=float).reshape(-1, 4, 4)
+    R = T[:, :3, :3]
+    w = _so3_log_small(R)
+    if w is None:
+        w = so3_log_batch(R)
+    W = _skew_batch(w)
+    d = _coefficients(np.sqrt(np.einsum("ki,ki->k", w, w)), slice(5, 6))[:, :, None]
+    t = T[:, :3, 3]
+    # inverse of the SO(3) left Jacobian: I - W/2 + d W^2
+    u = t - 0.5 * np.einsum("kij,kj->ki", W, t) + d[:, 0] * np.einsum("kij,kj->ki", W @ W, t)
+    return np.concatenate([w, u], axis=1)
+
+
+def se3_log_derivative_batch(xi: ArrayLike) -> FloatArray:
+    """(K, 6, 6) derivatives of ``Pose3.Logmap`` at the twists ``xi`` (K, 6): the inverse right Jacobians.
+
+    ``[[Jw, 0], [-Jw Q Jw, Jw]]`` with ``Jw`` the inverse right Jacobian of SO(3) and ``Q`` the
+    translation block of the SE(3) right Jacobian (T. Barfoot, "State Estimation for Robotics",
+    2017, eq. 7.86, at ``-xi``): gtsam's ``Pose3.LogmapDerivative`` on a stack.
+    """
+    xi = np.asarray(xi, dtype=float).reshape(-1, 6)
+    w = xi[:, :3]
+    k = _coefficients(np.sqrt(np.einsum("ki,ki->k", w, w)), slice(2, 6))[:, :, None, None]
+    Wn = -_skew_batch(w)  # hat(-omega)
+    P = -_skew_batch(xi[:, 3:])  # hat(-v)
+    W2 = Wn @ Wn
+    Jw = k[:, 3] * W2 - 0.5 * Wn
+    Jw[:, (0, 1, 2), (0, 1, 2)] += 1.0
+    WP, PW = Wn @ P, P @ Wn
+    WPW = WP @ Wn
+    Q = 0.5 * P + k[:, 0] * (WP + PW + WPW) + k[:, 1] * (W2 @ P + P @ W2 - 3.0 * WPW) + k[:, 2] * (WPW @ Wn + Wn @ WPW)
+    out = np.zeros((len(xi), 6, 6))
+    out[:, :3, :3] = Jw
+    out[:, 3:, 3:] = Jw
+    out[:, 3:, :3] = -Jw @ Q @ Jw
+    return out

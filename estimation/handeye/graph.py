@@ -18,9 +18,11 @@ from numpy.typing import NDArray
 
 from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import distortion5, invert_transform, twist_from_transform
+from calgraph.estimation.geometry.lie import invert_transform_batch, se3_log_batch
 from calgraph.estimation.handeye.closed_form import LINEAR_METHODS, check_handeye_data, solve_linear
 from calgraph.estimation.handeye.data import HandEyeData
 from calgraph.estimation.handeye.observability import Observability, analyse_observability
+from calgraph.estimation.handeye.pose_lm import solve_pose_graph
 from calgraph.estimation.handeye.residuals import (
     RESIDUALS,
     _hand_sigmas,
@@ -36,6 +38,7 @@ from calgraph.estimation.solve import optimize
 
 __all__ = [
     "ROBUST_KERNELS",
+    "SOLVERS",
     "METHODS",
     "HandEyeResult",
     "camera_poses_from_points",
@@ -51,6 +54,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 ROBUST_KERNELS = ("huber", "cauchy")
+SOLVERS = ("auto", "gtsam", "schur")
 METHODS = ("graph", *LINEAR_METHODS)
 
 X_KEY = gtsam.symbol("x", 0)
@@ -292,26 +296,27 @@ def _pose_station_residuals(
     H: FloatArray,
     T_base_hand_est: FloatArray | None,
 ) -> list[dict[str, float]]:
-    """:func:`station_residuals` for the pose residual: the same arithmetic with the per-station constants hoisted."""
+    """:func:`station_residuals` for the pose residual, every station in one vectorised pass."""
     in_hand = data.setup == "eye_in_hand"
-    Xinv = _inv(X)
+    front = invert_transform_batch(np.asarray(data.T_cam_target, dtype=float)) @ _inv(X)
     sig = _station_sigmas(data, stations[0])
-    hs = _hand_sigmas(data)
-    out = []
-    for i, st in enumerate(stations):
-        assert st.B_meas is not None
-        front = _inv(st.B_meas) @ Xinv
-        r = twist_from_transform(front @ (_inv(H[i]) if in_hand else H[i]) @ Y)
-        row = {"rot_deg": float(np.degrees(np.linalg.norm(r[:3]))), "trans_mm": float(1e3 * np.linalg.norm(r[3:]))}
-        if T_base_hand_est is None:
-            row["chi2"] = float(np.sum((r / sig) ** 2))
-        else:
-            Hi = T_base_hand_est[i]
-            r2 = twist_from_transform(front @ (_inv(Hi) if in_hand else Hi) @ Y)
-            chi2 = float(np.sum((r2 / sig) ** 2))
-            row["chi2"] = chi2 + float(np.sum((twist_from_transform(_inv(H[i]) @ Hi) / hs) ** 2))
-        out.append(row)
-    return out
+
+    def resid(hands: FloatArray) -> FloatArray:
+        return se3_log_batch(front @ (invert_transform_batch(hands) if in_hand else hands) @ Y)
+
+    r = resid(H)
+    rot = np.degrees(np.linalg.norm(r[:, :3], axis=1))
+    trans = 1e3 * np.linalg.norm(r[:, 3:], axis=1)
+    if T_base_hand_est is None:
+        chi2 = np.sum((r / sig) ** 2, axis=1)
+    else:
+        Hest = np.asarray(T_base_hand_est, dtype=float)
+        prior = se3_log_batch(invert_transform_batch(H) @ Hest) / _hand_sigmas(data)
+        chi2 = np.sum((resid(Hest) / sig) ** 2, axis=1) + np.sum(prior**2, axis=1)
+    return [
+        {"rot_deg": float(a), "trans_mm": float(b), "chi2": float(c)}
+        for a, b, c in zip(rot.tolist(), trans.tolist(), chi2.tolist(), strict=True)
+    ]
 
 
 def calibrate(
@@ -329,6 +334,7 @@ def calibrate(
     covariance: bool = True,
     check_observability: bool = True,
     on_iteration: Callable[[int, float, float], None] | None = None,
+    solver: str = "auto",
 ) -> HandEyeResult:
     """Calibrate X (and Y) from a session.
 
@@ -357,6 +363,12 @@ def calibrate(
         forms report none).
     check_observability
         Run :func:`analyse_observability` first and refuse degenerate problems.
+    solver
+        ``"gtsam"``: the factor graph of :func:`build_graph` through gtsam's optimiser;
+        ``"schur"``: the same graph and the same Levenberg-Marquardt iteration in numpy, all
+        stations linearised at once and the hand poses eliminated per station
+        (:func:`calgraph.estimation.handeye.pose_lm.solve_pose_graph`; pose residual, no robust
+        kernel, ``optimizer="lm"`` only); ``"auto"`` (default): ``"schur"`` where it applies.
 
     Raises
     ------
@@ -367,6 +379,14 @@ def calibrate(
         raise InputError(f"unknown residual {residual!r}; expected one of {RESIDUALS}", field="--residual")
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; expected one of {METHODS}", field="--method")
+    if solver not in SOLVERS:
+        raise InputError(f"unknown solver {solver!r}; expected one of {SOLVERS}", field="solver")
+    schur_ok = residual == "pose" and robust is None and optimizer == "lm"
+    if solver == "schur" and not schur_ok:
+        raise InputError(
+            "solver 'schur' solves the pose residual without a robust kernel by Levenberg-Marquardt only",
+            field="solver",
+        )
     check_handeye_data(data, need=residual)
     X0, Y0 = initial_guess(data, residual, init if method == "graph" else method, check=False)
     obs = analyse_observability(data, X0, Y0, residual) if check_observability else None
@@ -383,6 +403,10 @@ def calibrate(
             Y_init=Y0,
             observability=obs,
             time_s=time.perf_counter() - t0,
+        )
+    if schur_ok and solver != "gtsam":
+        return _calibrate_schur(
+            data, X0, Y0, obs, t0, errors_in_variables, hand_covariances, max_iterations, covariance, on_iteration
         )
     graph, initial = build_graph(
         data,
@@ -426,4 +450,64 @@ def calibrate(
         observability=obs,
         time_s=time.perf_counter() - t0,
         solve_time_s=sol.time_s,
+    )
+
+
+def _calibrate_schur(
+    data: HandEyeData,
+    X0: FloatArray,
+    Y0: FloatArray,
+    obs: Observability | None,
+    t0: float,
+    errors_in_variables: bool,
+    hand_covariances: FloatArray | None,
+    max_iterations: int,
+    covariance: bool,
+    on_iteration: Callable[[int, float, float], None] | None,
+) -> HandEyeResult:
+    """:func:`calibrate`'s graph path for the pose residual, solved by :func:`solve_pose_graph`."""
+    t1 = time.perf_counter()
+    hand_covs = _check_hand_covariances(data, hand_covariances)
+    sqrt_info: FloatArray | None = None
+    if errors_in_variables:
+        if hand_covs is None:
+            sqrt_info = 1.0 / _hand_sigmas(data)
+        else:  # R with R^T R = inv(cov), as gtsam.noiseModel.Gaussian.Covariance whitens
+            sqrt_info = np.swapaxes(np.linalg.cholesky(np.linalg.inv(hand_covs)), 1, 2)
+    assert data.T_cam_target is not None
+    sol = solve_pose_graph(
+        data.setup,
+        X0,
+        Y0,
+        np.asarray(data.T_base_hand, dtype=float),
+        np.asarray(data.T_cam_target, dtype=float),
+        _station_sigmas(data, _Station("pose")),
+        sqrt_info,
+        max_iterations=max_iterations,
+        on_iteration=on_iteration,
+        covariance=covariance,
+    )
+    solve_time = time.perf_counter() - t1
+    cov_X = cov_Y = None
+    if sol.cov_XY is not None:
+        cov_X, cov_Y = sol.cov_XY[:6, :6].copy(), sol.cov_XY[6:, 6:].copy()
+    return HandEyeResult(
+        X=sol.X,
+        Y=sol.Y,
+        method="graph",
+        residual="pose",
+        setup=data.setup,
+        cov_X=cov_X,
+        cov_Y=cov_Y,
+        iterations=sol.iterations,
+        initial_cost=sol.initial_error,
+        final_cost=sol.final_error,
+        costs=sol.costs,
+        station_residuals=station_residuals(data, sol.X, sol.Y, "pose", sol.H),
+        T_base_hand=sol.H,
+        X_init=X0,
+        Y_init=Y0,
+        observability=obs,
+        time_s=time.perf_counter() - t0,
+        solve_time_s=solve_time,
     )
