@@ -63,6 +63,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--no-eiv", action="store_true", help="fix the hand poses (no errors in variables; underestimates sigma)"
     )
     p.add_argument(
+        "--refine-intrinsics",
+        action="store_true",
+        help="reprojection residual: refine fx, fy, cx, cy and the distortion too, with a prior at the camera info",
+    )
+    p.add_argument(
         "--estimate-sigmas",
         action="store_true",
         help="rescale the rotation and translation sigmas to the data (variance components) before solving",
@@ -109,6 +114,13 @@ def format_human(result: dict[str, Any]) -> str:
         for i, r in enumerate(res):
             mark = "  <- largest chi2" if i == worst else ""
             lines.append(f"{i:>7}  " + "  ".join(f"{r[k]:>10.4f}" for k in keys) + mark)
+    intr = result.get("intrinsics")
+    if intr:
+        lines.append("intrinsics (camera info -> refined +- 1-sigma):")
+        for name, a, b, sg in zip(intr["names"], intr["camera_info"], intr["refined"], intr["sigma"], strict=True):
+            lines.append(f"  {name:>3} {a:12.6g} -> {b:12.6g} +- {sg:.3g}")
+    for o in result.get("outlier_stations", []):
+        lines.append(f"outlier station {o['name']} ({o['residual']}; kept in the solve): {o['reason']}")
     motion = result.get("motion")
     if motion and motion["weak_axes"]:
         lines.append(f"motions: {motion['advice']}")

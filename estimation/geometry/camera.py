@@ -22,6 +22,8 @@ __all__ = [
     "camera_model",
     "project_points",
     "project_points_with_jacobian",
+    "INTRINSICS",
+    "intrinsics_jacobian",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -103,6 +105,40 @@ def project_points_with_jacobian(
     Jn[:, 0, 2] = -x / z
     Jn[:, 1, 2] = -y / z
     return u, np.einsum("mij,mjk->mik", Jd, Jn)
+
+
+#: order of the intrinsics in :func:`intrinsics_jacobian` (px; distortion unitless), skew not included
+INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+
+
+def intrinsics_jacobian(p_cam: FloatArray, K: FloatArray, dist: FloatArray | None) -> FloatArray:
+    """``d pixel / d (fx, fy, cx, cy, k1, k2, p1, p2, k3)`` (M, 2, 9) of (M, 3) camera-frame points.
+
+    The model of :func:`project_points_with_jacobian` (same depth clamp); the skew ``K[0, 1]`` is
+    held at its value (the fx column then includes nothing of it).
+    """
+    k1, k2, p1, p2, k3 = distortion5(dist)
+    z = np.maximum(p_cam[:, 2], 1e-9)
+    x, y = p_cam[:, 0] / z, p_cam[:, 1] / z
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    r6 = r4 * r2
+    rad = 1 + k1 * r2 + k2 * r4 + k3 * r6
+    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    fx, s, fy = K[0, 0], K[0, 1], K[1, 1]
+    m = p_cam.shape[0]
+    # d (xd, yd) / d (k1, k2, p1, p2, k3)
+    Dx = np.stack([x * r2, x * r4, 2 * x * y, r2 + 2 * x * x, x * r6], axis=1)
+    Dy = np.stack([y * r2, y * r4, r2 + 2 * y * y, 2 * x * y, y * r6], axis=1)
+    J = np.zeros((m, 2, 9))
+    J[:, 0, 0] = xd
+    J[:, 1, 1] = yd
+    J[:, 0, 2] = 1.0
+    J[:, 1, 3] = 1.0
+    J[:, 0, 4:] = fx * Dx + s * Dy
+    J[:, 1, 4:] = fy * Dy
+    return J
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,9 @@ from calgraph.estimation.geometry import distortion5, invert_transform, twist_fr
 from calgraph.estimation.geometry.lie import invert_transform_batch, se3_log_batch
 from calgraph.estimation.handeye.closed_form import LINEAR_METHODS, check_handeye_data, solve_linear
 from calgraph.estimation.handeye.data import HandEyeData
+from calgraph.estimation.handeye.intrinsics import check_sigmas, intrinsics_from_vector, intrinsics_vector
 from calgraph.estimation.handeye.observability import Observability, analyse_observability
+from calgraph.estimation.handeye.outliers import OutlierStation, find_outlier_stations, station_dofs
 from calgraph.estimation.handeye.pose_lm import solve_pose_graph
 from calgraph.estimation.handeye.residuals import (
     RESIDUALS,
@@ -32,6 +34,7 @@ from calgraph.estimation.handeye.residuals import (
     _station_eval,
     _station_sigmas,
     _stations,
+    reprojection_residual_intrinsics,
 )
 from calgraph.estimation.robust import check_kernel, robust_noise
 from calgraph.estimation.solve import optimize
@@ -48,7 +51,9 @@ __all__ = [
     "station_residuals",
     "X_KEY",
     "Y_KEY",
+    "K_KEY",
     "hand_key",
+    "corner_residuals",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -59,6 +64,7 @@ METHODS = ("graph", *LINEAR_METHODS)
 
 X_KEY = gtsam.symbol("x", 0)
 Y_KEY = gtsam.symbol("y", 0)
+K_KEY = gtsam.symbol("k", 0)  # the intrinsics (fx, fy, cx, cy, k1, k2, p1, p2, k3) with refine_intrinsics
 
 
 def hand_key(i: int) -> int:
@@ -157,6 +163,29 @@ def _make_factor(data: HandEyeData, st: _Station, i: int, noise: Any, hand_fixed
     return gtsam.CustomFactor(noise, keys, error)
 
 
+def _make_intrinsics_factor(data: HandEyeData, st: _Station, i: int, noise: Any, hand_fixed: FloatArray | None) -> Any:
+    """The reprojection factor of station ``i`` with the intrinsics a variable (key :data:`K_KEY`)."""
+    keys = [X_KEY, Y_KEY] + ([hand_key(i)] if hand_fixed is None else []) + [K_KEY]
+    assert st.q is not None and st.obs is not None and data.K is not None
+    K_like, dist_like, setup, q, u = data.K, data.dist, data.setup, st.q, st.obs
+
+    def error(this: Any, values: Any, jac: Any) -> FloatArray:
+        X = values.atPose3(X_KEY).matrix()
+        Y = values.atPose3(Y_KEY).matrix()
+        H = hand_fixed if hand_fixed is not None else values.atPose3(hand_key(i)).matrix()
+        K, dist = intrinsics_from_vector(values.atVector(K_KEY), K_like, dist_like)
+        r, jx, jy, jh, jk = reprojection_residual_intrinsics(setup, X, Y, H, q, u, K, dist)
+        if jac is not None:
+            jac[0] = jx
+            jac[1] = jy
+            if hand_fixed is None:
+                jac[2] = jh
+            jac[len(keys) - 1] = jk
+        return r
+
+    return gtsam.CustomFactor(noise, keys, error)
+
+
 def _check_hand_covariances(data: HandEyeData, covs: FloatArray | None) -> FloatArray | None:
     if covs is None:
         return None
@@ -181,8 +210,14 @@ def build_graph(
     robust_k: float | None = None,
     errors_in_variables: bool = True,
     hand_covariances: FloatArray | None = None,
+    refine_intrinsics: bool = False,
+    intrinsics_sigmas: FloatArray | None = None,
 ) -> tuple[Any, Any]:
     """The factor graph and initial values: X, Y (and hand poses with priors when ``errors_in_variables``).
+
+    ``refine_intrinsics`` (reprojection residual only): the camera intrinsics are a variable
+    (:data:`K_KEY`) with a prior at ``data.K`` / ``data.dist`` of 1-sigma ``intrinsics_sigmas``
+    (9,) (:mod:`calgraph.estimation.handeye.intrinsics`; default there).
 
     ``hand_covariances`` (N, 6, 6), optional: full covariance of each hand pose error (rotation
     first, hand frame, right perturbation), e.g. joint noise through the arm's Jacobian; the
@@ -196,6 +231,17 @@ def build_graph(
     H = np.asarray(data.T_base_hand, dtype=float)
     hand_noise = gtsam.noiseModel.Diagonal.Sigmas(_hand_sigmas(data))
     pose_noise = _noise(_station_sigmas(data, _Station("pose")), robust, robust_k) if residual == "pose" else None
+    make = _make_factor
+    if refine_intrinsics:
+        if residual != "reprojection" or data.K is None:
+            raise InputError(
+                "refining the intrinsics needs the reprojection residual and a camera", field="--refine-intrinsics"
+            )
+        k0 = intrinsics_vector(data.K, data.dist)
+        initial.insert(K_KEY, k0)
+        sig = check_sigmas(intrinsics_sigmas, data)
+        graph.add(gtsam.PriorFactorVector(K_KEY, k0, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+        make = _make_intrinsics_factor
     for i, st in enumerate(_stations(data, residual)):
         noise = pose_noise if pose_noise is not None else _noise(_station_sigmas(data, st), robust, robust_k)
         if errors_in_variables:
@@ -203,9 +249,9 @@ def build_graph(
             initial.insert(hand_key(i), Hi)
             hn = hand_noise if hand_covs is None else gtsam.noiseModel.Gaussian.Covariance(hand_covs[i])
             graph.add(gtsam.PriorFactorPose3(hand_key(i), Hi, hn))
-            graph.add(_make_factor(data, st, i, noise, None))
+            graph.add(make(data, st, i, noise, None))
         else:
-            graph.add(_make_factor(data, st, i, noise, H[i]))
+            graph.add(make(data, st, i, noise, H[i]))
     return graph, initial
 
 
@@ -221,6 +267,13 @@ class HandEyeResult:
     ``trans_mm`` of ``B_meas^-1 B_pred`` with the *measured* hand pose; for points ``rms_mm``, for
     pixels ``rms_px``; and ``chi2``, the station's whitened squared residual at the solution
     (station factor plus hand prior), large for outlier stations.
+
+    With ``refine_intrinsics``: ``K`` (3, 3) and ``dist`` (5+,) at the solution and
+    ``cov_intrinsics`` (9, 9) in the order of :data:`calgraph.estimation.geometry.camera.INTRINSICS`
+    (None otherwise). ``corner_residuals`` (N, M, 2) px (reprojection) or (N, M, 3) m (position):
+    predicted minus measured per target point at the solution (estimated hand poses and
+    intrinsics), NaN where unseen. ``outliers``: the stations flagged by
+    :func:`calgraph.estimation.handeye.outliers.find_outlier_stations` (kept in the solve).
     """
 
     X: FloatArray
@@ -241,6 +294,11 @@ class HandEyeResult:
     observability: Observability | None = None
     time_s: float = 0.0
     solve_time_s: float = 0.0
+    K: FloatArray | None = None
+    dist: FloatArray | None = None
+    cov_intrinsics: FloatArray | None = None
+    corner_residuals: FloatArray | None = None
+    outliers: list[OutlierStation] = field(default_factory=list)
 
     @property
     def sigma_rot_deg(self) -> FloatArray | None:
@@ -285,6 +343,26 @@ def station_residuals(
             chi2 += float(np.sum((twist_from_transform(invert_transform(H[i]) @ Hi) / hs) ** 2))
         row["chi2"] = chi2
         out.append(row)
+    return out
+
+
+def corner_residuals(
+    data: HandEyeData, X: FloatArray, Y: FloatArray, residual: str, T_base_hand_est: FloatArray | None = None
+) -> FloatArray | None:
+    """Predicted minus measured per target point (N, M, 2) px or (N, M, 3) m, NaN where unseen; None for poses.
+
+    At ``(X, Y)`` with the estimated hand poses when given (else the measured ones), with
+    ``data.K`` / ``data.dist`` (pass the refined ones in ``data`` to see the refined model).
+    """
+    if residual == "pose":
+        return None
+    H = np.asarray(data.T_base_hand if T_base_hand_est is None else T_base_hand_est, dtype=float)
+    obs_all = np.asarray(data.observed_points if residual == "position" else data.pixels, dtype=float)
+    out = np.full(obs_all.shape, np.nan)
+    for i, st in enumerate(_stations(data, residual)):
+        r, *_ = _station_eval(data, st, X, Y, H[i], False)
+        seen = np.all(np.isfinite(obs_all[i]), axis=1)
+        out[i][seen] = r.reshape(-1, obs_all.shape[2])
     return out
 
 
@@ -335,6 +413,9 @@ def calibrate(
     check_observability: bool = True,
     on_iteration: Callable[[int, float, float], None] | None = None,
     solver: str = "auto",
+    refine_intrinsics: bool = False,
+    intrinsics_sigmas: FloatArray | None = None,
+    station_names: list[str] | None = None,
 ) -> HandEyeResult:
     """Calibrate X (and Y) from a session.
 
@@ -369,6 +450,13 @@ def calibrate(
         stations linearised at once and the hand poses eliminated per station
         (:func:`calgraph.estimation.handeye.pose_lm.solve_pose_graph`; pose residual, no robust
         kernel, ``optimizer="lm"`` only); ``"auto"`` (default): ``"schur"`` where it applies.
+    refine_intrinsics, intrinsics_sigmas
+        Reprojection residual: make the camera intrinsics and distortion a variable with a prior at
+        ``data.K`` / ``data.dist`` (1-sigma ``intrinsics_sigmas`` (9,), default
+        :func:`calgraph.estimation.handeye.intrinsics.default_intrinsics_sigmas`); the result has
+        the refined ``K``, ``dist`` and ``cov_intrinsics``.
+    station_names
+        Names for the outlier report (e.g. image names), in data order.
 
     Raises
     ------
@@ -381,6 +469,11 @@ def calibrate(
         raise InputError(f"unknown method {method!r}; expected one of {METHODS}", field="--method")
     if solver not in SOLVERS:
         raise InputError(f"unknown solver {solver!r}; expected one of {SOLVERS}", field="solver")
+    if refine_intrinsics and (residual != "reprojection" or method != "graph"):
+        raise InputError(
+            "--refine-intrinsics needs the graph with the reprojection residual (--residual reprojection)",
+            field="--refine-intrinsics",
+        )
     schur_ok = residual == "pose" and robust is None and optimizer == "lm"
     if solver == "schur" and not schur_ok:
         raise InputError(
@@ -392,22 +485,27 @@ def calibrate(
     obs = analyse_observability(data, X0, Y0, residual) if check_observability else None
     if method != "graph":
         # a closed form has no likelihood of its own: no covariance is claimed for it
+        rows = station_residuals(data, X0, Y0, residual)
         return HandEyeResult(
             X=X0,
             Y=Y0,
             method=method,
             residual=residual,
             setup=data.setup,
-            station_residuals=station_residuals(data, X0, Y0, residual),
+            station_residuals=rows,
             X_init=X0,
             Y_init=Y0,
             observability=obs,
             time_s=time.perf_counter() - t0,
+            corner_residuals=corner_residuals(data, X0, Y0, residual),
+            outliers=find_outlier_stations(rows, station_dofs(data, residual), names=station_names),
         )
     if schur_ok and solver != "gtsam":
-        return _calibrate_schur(
+        res = _calibrate_schur(
             data, X0, Y0, obs, t0, errors_in_variables, hand_covariances, max_iterations, covariance, on_iteration
         )
+        res.outliers = find_outlier_stations(res.station_residuals, station_dofs(data, "pose"), names=station_names)
+        return res
     graph, initial = build_graph(
         data,
         X0,
@@ -417,6 +515,8 @@ def calibrate(
         robust_k=robust_k,
         errors_in_variables=errors_in_variables,
         hand_covariances=hand_covariances,
+        refine_intrinsics=refine_intrinsics,
+        intrinsics_sigmas=intrinsics_sigmas,
     )
     sol = optimize(graph, initial, method=optimizer, max_iterations=max_iterations, on_iteration=on_iteration)
     v = sol.values
@@ -427,10 +527,22 @@ def calibrate(
         Hest = np.stack([v.atPose3(hand_key(i)).matrix() for i in range(data.n_stations)])
     cov_X: FloatArray | None = None
     cov_Y: FloatArray | None = None
+    cov_K: FloatArray | None = None
     if covariance:
         marg = gtsam.Marginals(graph, v)
         cov_X = np.asarray(marg.marginalCovariance(X_KEY))
         cov_Y = np.asarray(marg.marginalCovariance(Y_KEY))
+        if refine_intrinsics:
+            cov_K = np.asarray(marg.marginalCovariance(K_KEY))
+    K_est = dist_est = None
+    solved = data
+    if refine_intrinsics:
+        from dataclasses import replace
+
+        assert data.K is not None
+        K_est, dist_est = intrinsics_from_vector(v.atVector(K_KEY), data.K, data.dist)
+        solved = replace(data, K=K_est, dist=dist_est)
+    rows = station_residuals(solved, X, Y, residual, Hest)
     return HandEyeResult(
         X=X,
         Y=Y,
@@ -443,13 +555,20 @@ def calibrate(
         initial_cost=sol.initial_error,
         final_cost=sol.final_error,
         costs=sol.costs,
-        station_residuals=station_residuals(data, X, Y, residual, Hest),
+        station_residuals=rows,
         T_base_hand=Hest,
         X_init=X0,
         Y_init=Y0,
         observability=obs,
         time_s=time.perf_counter() - t0,
         solve_time_s=sol.time_s,
+        K=K_est,
+        dist=dist_est,
+        cov_intrinsics=cov_K,
+        corner_residuals=corner_residuals(solved, X, Y, residual, Hest),
+        outliers=find_outlier_stations(
+            rows, station_dofs(data, residual), names=station_names, robust=robust, robust_k=robust_k
+        ),
     )
 
 

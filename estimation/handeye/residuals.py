@@ -46,6 +46,7 @@ from calgraph.estimation.geometry import (
     skew,
     twist_from_transform,
 )
+from calgraph.estimation.geometry.camera import intrinsics_jacobian
 from calgraph.estimation.handeye.data import HandEyeData
 
 __all__ = [
@@ -53,6 +54,7 @@ __all__ = [
     "pose_residual",
     "position_residual",
     "reprojection_residual",
+    "reprojection_residual_intrinsics",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -172,6 +174,24 @@ def reprojection_residual(
         D[j, :, :3] = -skew(R @ q[j]) @ R
     D2 = np.einsum("mij,mjk->mik", Jp, D).reshape(2 * m, 6)
     return (u - u_meas).reshape(-1), D2 @ dX, D2 @ dY, D2 @ dH
+
+
+def reprojection_residual_intrinsics(
+    setup: str,
+    X: FloatArray,
+    Y: FloatArray,
+    H: FloatArray,
+    q: FloatArray,
+    u_meas: FloatArray,
+    K: FloatArray,
+    dist: FloatArray | None,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`reprojection_residual` and its Jacobian (2M, 9) w.r.t. the intrinsics
+    ``(fx, fy, cx, cy, k1, k2, p1, p2, k3)`` (:data:`calgraph.estimation.geometry.camera.INTRINSICS`)."""
+    r, jx, jy, jh = reprojection_residual(setup, X, Y, H, q, u_meas, K, dist)
+    B = _inv(X) @ (_inv(H) if setup == "eye_in_hand" else H) @ Y
+    pc = q @ B[:3, :3].T + B[:3, 3]
+    return r, jx, jy, jh, intrinsics_jacobian(pc, K, dist).reshape(-1, 9)
 
 
 # ---------------------------------------------------------------------------------------------

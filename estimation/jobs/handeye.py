@@ -108,6 +108,7 @@ def handeye(
     robust: str | None = None,
     robust_k: float | None = None,
     no_eiv: bool = False,
+    refine_intrinsics: bool = False,
     estimate_sigmas: bool = False,
     init: str = "axyb",
     cross_check: bool = False,
@@ -127,7 +128,9 @@ def handeye(
     ``method`` (graph or a closed form), ``residual`` (default: reprojection for an image folder;
     otherwise pose if camera poses are given, else position, else reprojection), ``robust`` and
     ``robust_k`` (kernel and threshold in sigmas), ``no_eiv`` (fix the hand
-    poses), ``estimate_sigmas`` (variance components first), ``init`` (closed form for the start),
+    poses), ``refine_intrinsics`` (reprojection residual: the camera intrinsics and distortion become
+    variables with a prior at the camera info; the result's ``intrinsics``), ``estimate_sigmas``
+    (variance components first), ``init`` (closed form for the start),
     ``cross_check`` (re-solve with CasADi). X and Y are 4x4 (metres); sigmas in degrees and metres.
     """
     _check.exclusive("--input", input is not None, "--dataset", dataset is not None)
@@ -154,8 +157,15 @@ def handeye(
     _check.choice(residual, RESIDUALS, "--residual", optional=True)
     _check.choice(robust, ROBUST_KERNELS, "--robust", optional=True)
     robust_k = check_width(_check.number(robust_k, "--robust-k", optional=True), field="--robust-k")
-    for value, option in ((no_eiv, "--no-eiv"), (estimate_sigmas, "--estimate-sigmas"), (cross_check, "--cross-check")):
+    for value, option in (
+        (no_eiv, "--no-eiv"),
+        (refine_intrinsics, "--refine-intrinsics"),
+        (estimate_sigmas, "--estimate-sigmas"),
+        (cross_check, "--cross-check"),
+    ):
         _check.flag(value, option)
+    if refine_intrinsics and cross_check:
+        raise InputError("the CasADi cross-check has no intrinsics variables; drop one", field="--refine-intrinsics")
     _check.choice(init, sorted(LINEAR_METHODS), "--init")
     seed = _check.integer(seed, "--seed")
     ctx = RunContext.make(seed, state, log, progress)
@@ -199,7 +209,11 @@ def handeye(
         robust_k=robust_k,
         errors_in_variables=not no_eiv,
         init=init,
+        refine_intrinsics=refine_intrinsics,
+        station_names=detection.get("stations"),
     )
+    for o in result.outliers:
+        ctx.log(f"handeye: station {o.name} looks like an outlier ({o.residual}): {o.reason}; kept in the solve")
     out: dict[str, Any] = {
         "setup": data.setup,
         "frames": frames_of(data.setup),
@@ -223,8 +237,21 @@ def handeye(
         "solve_time_s": result.solve_time_s,
         "sigmas_estimated": sigmas_est,
         "motion": motion.as_dict(),
+        "outlier_stations": [o.as_dict() for o in result.outliers],
         **detection,
     }
+    if result.K is not None:
+        from calgraph.estimation.handeye.intrinsics import INTRINSICS, intrinsics_vector
+
+        assert data.K is not None and result.cov_intrinsics is not None
+        out["intrinsics"] = {
+            "names": list(INTRINSICS),
+            "camera_info": intrinsics_vector(data.K, data.dist),
+            "refined": intrinsics_vector(result.K, result.dist),
+            "sigma": np.sqrt(np.diag(result.cov_intrinsics)),
+            "K": result.K,
+            "dist": result.dist,
+        }
     if data.truth is not None:
         er, et = pose_error(result.X, data.truth.X)
         out["error_X"] = {"rot_deg": float(np.degrees(er)), "trans_mm": 1e3 * et}

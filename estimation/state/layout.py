@@ -127,7 +127,11 @@ def log_handeye(state: SharedState, data: HandEyeData, result: HandEyeResult, pr
     ``{prefix}/base/hand`` the (estimated, else measured) hand pose per station on the ``step``
     timeline; ``X`` as a Calibration record with its covariance ellipsoid and the camera frustum
     (Pinhole) under it; ``Y`` (the target) with its points; the measured target pose per
-    station; per-station residuals as Scalars under ``{prefix}/residuals``; a summary text.
+    station; per-station residuals as Scalars under ``{prefix}/residuals`` (and ``outlier``, 1 for the
+    stations of ``result.outliers``); with pixels, per station the detected corners in the camera's
+    image (``{X}/camera/corners``, coloured green to red by their residual, red at 3 pixel sigmas) and
+    each corner's residual (predicted minus detected) drawn 20x as a segment
+    (``{X}/camera/corner_residuals_x20``); a summary text.
     """
     H = result.T_base_hand if result.T_base_hand is not None else np.asarray(data.T_base_hand, dtype=float)
     K = np.asarray(data.K, dtype=float) if data.K is not None else _DEFAULT_K
@@ -146,6 +150,7 @@ def log_handeye(state: SharedState, data: HandEyeData, result: HandEyeResult, pr
     if data.target_points is not None:
         state.points(f"{y_path}/points", np.asarray(data.target_points, dtype=float), radii_m=0.003)
     state.strips(f"{base}/hand_path", [H[:, :3, 3]], radius_m=0.002)
+    flagged = {o.station for o in result.outliers}
     for i in range(data.n_stations):
         state.set_time(step=i)
         state.pose(f"{base}/hand", H[i], parent=base, axis_length_m=0.08)
@@ -157,6 +162,15 @@ def log_handeye(state: SharedState, data: HandEyeData, result: HandEyeResult, pr
             state.points(f"{x_path}/camera/observed_points", data.observed_points[i][seen], radii_m=0.002)
         for key, value in result.station_residuals[i].items():
             state.scalar(f"{prefix}/residuals/{key}", value)
+        state.scalar(f"{prefix}/residuals/outlier", float(i in flagged))
+        if result.corner_residuals is not None and data.pixels is not None:
+            seen = np.all(np.isfinite(data.pixels[i]), axis=1)
+            u, r = np.asarray(data.pixels[i], dtype=float)[seen], result.corner_residuals[i][seen]
+            level = np.clip(np.linalg.norm(r, axis=1) / (3.0 * data.sigmas.pixel_px), 0.0, 1.0)
+            colors = np.stack([255 * level, 255 * (1 - level), np.zeros_like(level)], axis=1).astype(np.uint8)
+            state.points(f"{x_path}/camera/corners", u, colors=colors, radii_m=2.0)  # radii in px here
+            segments = [np.stack([a, a + 20.0 * b]) for a, b in zip(u, r, strict=True)]
+            state.strips(f"{x_path}/camera/corner_residuals_x20", segments)
     state.text(f"{prefix}/summary", handeye_summary_markdown(data, result))
 
 
@@ -172,6 +186,14 @@ def handeye_summary_markdown(data: HandEyeData, result: HandEyeResult) -> str:
             f"trans {np.round(1e3 * result.sigma_trans_m, 3).tolist()} mm"
         )
     lines.append(f"iterations {result.iterations}, final cost {result.final_cost:.6g}")
+    if result.K is not None and result.dist is not None:
+        K, d = result.K, result.dist
+        lines.append(
+            f"refined intrinsics: fx {K[0, 0]:.3f}, fy {K[1, 1]:.3f}, cx {K[0, 2]:.3f}, cy {K[1, 2]:.3f} px; "
+            f"distortion {np.round(d[:5], 5).tolist()}"
+        )
+    for out in result.outliers:
+        lines.append(f"outlier station {out.name} ({out.residual}), kept in the solve: {out.reason}")
     if result.observability is not None:
         o = result.observability
         lines.append(f"observability: rank {o.rank}/{o.n_params}, condition {o.condition_number:.3g}")
