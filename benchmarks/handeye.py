@@ -328,6 +328,104 @@ def speed_table(cells: dict[tuple[float, float, float], dict[str, Any]], levels:
     return "\n".join(lines)
 
 
+def _subset(data: HandEyeData, idx: np.ndarray) -> HandEyeData:
+    """The stations ``idx`` of a session as a session of their own."""
+
+    def pick(a: Any) -> Any:
+        return None if a is None else np.asarray(a)[idx]
+
+    return replace(
+        data,
+        T_base_hand=np.asarray(data.T_base_hand)[idx],
+        T_cam_target=pick(data.T_cam_target),
+        observed_points=pick(data.observed_points),
+        pixels=pick(data.pixels),
+        joints=pick(data.joints),
+        truth=None,
+    )
+
+
+def cross_validation_table() -> str:
+    """Two-fold cross-validation on each real session: X (and intrinsics) from one half, scores on the other.
+
+    Each real session is split into its even and odd stations (both halves keep the session's
+    range of motions); every method estimates X on one half and is scored on the other: the spread
+    of the predicted target pose (:func:`target_spread`, PnP camera poses) and, where the session has
+    corner pixels, the RMS reprojection error of all held-out corners with X fixed and one best
+    target pose fitted (:func:`reprojection_rms`; the method's own intrinsics: the camera info's, or
+    the refined ones with ``refine_intrinsics``). Both folds are reported and their mean.
+    """
+    from calgraph import datasets
+    from calgraph.estimation.handeye import reprojection_rms, target_spread
+
+    quiet = {"covariance": False, "check_observability": False}
+    names = [n for n in ("st_handeye_calib_a", "ethz_real") if datasets.info(n).available]
+    if not names:
+        return "_No real hand/eye session is available here: cross-validation not measured._"
+    lines = [
+        "| session | method | spread rot (deg) even->odd / odd->even / mean | "
+        "spread trans (mm) even->odd / odd->even / mean | "
+        "held-out reprojection RMS (px) even->odd / odd->even / mean |",
+        "|---|---|---|---|---|",
+    ]
+    best_lines = []
+    for name in names:
+        data = datasets.load(name)
+        n = data.n_stations
+        folds = [(np.arange(0, n, 2), np.arange(1, n, 2)), (np.arange(1, n, 2), np.arange(0, n, 2))]
+        pixels = data.pixels is not None and data.K is not None
+        ests: dict[str, Callable[[HandEyeData], tuple[np.ndarray, Any, Any]]] = {}
+        if pixels:
+            ests["ours graph (reprojection, EIV)"] = lambda d: (
+                calibrate(d, residual="reprojection", **quiet).X,
+                None,
+                None,
+            )
+            ests["ours graph (reprojection, EIV, refine intrinsics)"] = lambda d: (lambda r: (r.X, r.K, r.dist))(
+                calibrate(d, residual="reprojection", refine_intrinsics=True, **quiet)
+            )
+            ests["ours graph (reprojection, EIV, Huber)"] = lambda d: (
+                calibrate(d, residual="reprojection", robust="huber", **quiet).X,
+                None,
+                None,
+            )
+        for k, f in estimators("pose").items():
+            ests[k] = lambda d, f=f: (f(d), None, None)
+        scores: dict[str, list[tuple[float, float, float]]] = {k: [] for k in ests}
+        for train, test in folds:
+            dtr, dte = _subset(data, train), _subset(data, test)
+            for k, f in ests.items():
+                try:
+                    X, K, dist = f(dtr)
+                    sp = target_spread(dte, X)
+                    rms = reprojection_rms(dte, X, K=K, dist=dist)[0] if pixels else float("nan")
+                    scores[k].append((sp.rot_rms_deg, 1e3 * sp.trans_rms_m, rms))
+                except Exception:  # noqa: BLE001 - a failed method is shown, not fatal
+                    scores[k].append((float("nan"),) * 3)
+        mean = {k: np.mean(np.array(v), axis=0) for k, v in scores.items()}
+        for j, label in enumerate(("rotation spread", "translation spread", "reprojection RMS")):
+            vals = {k: m[j] for k, m in mean.items() if np.isfinite(m[j])}
+            if vals:
+                b = min(vals, key=lambda k: vals[k])
+                g = [k for k in vals if k.startswith("ours graph")]
+                bg = min(g, key=lambda k: vals[k])
+                best_lines.append(
+                    f"- {name}, {label}: lowest {b} {vals[b]:.4g}; best calgraph graph {bg} {vals[bg]:.4g}"
+                    + ("" if b == bg else f" ({100 * (vals[bg] / vals[b] - 1):+.1f} %)")
+                )
+        for k, v in scores.items():
+            a = np.array(v)
+            m = mean[k]
+            cells = []
+            for j, fmt in ((0, "{:.4f}"), (1, "{:.3f}"), (2, "{:.3f}")):
+                if not np.all(np.isfinite(a[:, j])):
+                    cells.append("" if j == 2 and not pixels else "failed")
+                    continue
+                cells.append(" / ".join(fmt.format(x) for x in (*a[:, j], m[j])))
+            lines.append(f"| {name} | {k} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\nLowest mean per session and score:\n\n" + "\n".join(best_lines) + "\n"
+
+
 def speed_comparison(n: int = 20, sessions: int = 40, passes: int = 5, seed: int = 7) -> str:
     """Interleaved timing of every method on the same sessions: median wall and CPU time, ratios to OpenCV's fastest.
 
@@ -458,6 +556,7 @@ def main() -> None:
     ap.add_argument(
         "--speed-only", action="store_true", help="only the interleaved speed comparison and the iterations by start"
     )
+    ap.add_argument("--cross-validate", action="store_true", help="only the two-fold cross-validation on real data")
     ap.add_argument(
         "--speed",
         action="store_true",
@@ -485,6 +584,10 @@ def main() -> None:
         print(txt + "\n")
         for m in miss:
             print(f"- {m}")
+        return
+    if args.cross_validate:
+        print("**Cross-validation on real data** (X from one half of a session, scores on the other)\n")
+        print(cross_validation_table())
         return
     if args.speed_only:
         print(speed_comparison())
@@ -555,6 +658,8 @@ def main() -> None:
     print("**Real data** (spread of the predicted target pose T_base_target across stations)\n")
     print(real_data_table())
     print()
+    print("**Cross-validation on real data** (X from one half of a session, scores on the other)\n")
+    print(cross_validation_table())
     if misses:
         print("**Cells where the one-stage estimator is not the lowest median:**\n")
         for m in misses:

@@ -8,7 +8,10 @@
 - :mod:`.closed_form`: input checks, the equation terms, Tsai-Lenz, Park-Martin, Daniilidis, Kronecker AX = YB.
 - :mod:`.casadi`: CasADi/IPOPT cross-check of the graph's cost.
 - :mod:`.opencv`: adapters to OpenCV's ``calibrateHandEye`` and ``calibrateRobotWorldHandEye`` (baselines).
-- :mod:`.consistency`: ground-truth-free consistency of a solution (spread of the predicted target pose).
+- :mod:`.pose_lm`: the pose-residual graph solved in numpy (stations vectorised, hands eliminated by Schur).
+- :mod:`.intrinsics`: camera intrinsics as variables of the reprojection graph (packing, priors).
+- :mod:`.outliers`: the outlier-station report (which stations, their residual, why; none dropped).
+- :mod:`.consistency`: ground-truth-free consistency of a solution (target-pose spread, reprojection RMS).
 - :mod:`.time_offset`: time alignment of pose streams (SLERP interpolation, association, clock offset).
 - :mod:`.images`: a session from an image folder, a hand-poses file and camera info (:func:`session_from_images`).
 - :mod:`.trials`: the hand/eye Monte Carlo trial of the batch registry.
@@ -37,7 +40,14 @@ if TYPE_CHECKING:
         solve_linear,
         tsai_lenz,
     )
-    from calgraph.estimation.handeye.consistency import PoseSpread, mean_pose, pose_spread, predicted_Y, target_spread
+    from calgraph.estimation.handeye.consistency import (
+        PoseSpread,
+        mean_pose,
+        pose_spread,
+        predicted_Y,
+        reprojection_rms,
+        target_spread,
+    )
     from calgraph.estimation.handeye.data import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
     from calgraph.estimation.handeye.graph import (
         METHODS,
@@ -71,6 +81,8 @@ if TYPE_CHECKING:
         to_opencv_hand_eye,
         to_opencv_robot_world,
     )
+    from calgraph.estimation.handeye.outliers import OutlierStation, find_outlier_stations
+    from calgraph.estimation.handeye.pose_lm import solve_pose_graph
     from calgraph.estimation.handeye.residuals import (
         RESIDUALS,
         pose_residual,
@@ -130,7 +142,9 @@ _MODULES: dict[str, tuple[str, ...]] = {
         "to_opencv_hand_eye",
         "to_opencv_robot_world",
     ),
-    "consistency": ("PoseSpread", "mean_pose", "pose_spread", "predicted_Y", "target_spread"),
+    "consistency": ("PoseSpread", "mean_pose", "pose_spread", "predicted_Y", "reprojection_rms", "target_spread"),
+    "outliers": ("OutlierStation", "find_outlier_stations"),
+    "pose_lm": ("solve_pose_graph",),
     "time_offset": ("associate_streams", "estimate_time_offset", "interpolate_poses"),
     "trials": ("handeye_trial",),
     "images": ("IMAGE_SUFFIXES", "parse_board", "session_from_images"),
@@ -190,6 +204,10 @@ __all__ = [
     "pose_spread",
     "predicted_Y",
     "target_spread",
+    "reprojection_rms",
+    "OutlierStation",
+    "find_outlier_stations",
+    "solve_pose_graph",
     "associate_streams",
     "estimate_time_offset",
     "interpolate_poses",

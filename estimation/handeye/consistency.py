@@ -19,7 +19,7 @@ from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import invert_transform, rotation_angle, transform_from_rt
 from calgraph.estimation.handeye.data import HandEyeData
 
-__all__ = ["PoseSpread", "predicted_Y", "mean_pose", "pose_spread", "target_spread"]
+__all__ = ["PoseSpread", "predicted_Y", "mean_pose", "pose_spread", "target_spread", "reprojection_rms"]
 
 FloatArray = NDArray[np.float64]
 
@@ -72,3 +72,56 @@ def pose_spread(T: ArrayLike) -> PoseSpread:
 def target_spread(data: HandEyeData, X: ArrayLike) -> PoseSpread:
     """:func:`pose_spread` of :func:`predicted_Y`: how consistently ``X`` explains the session."""
     return pose_spread(predicted_Y(data, X))
+
+
+def reprojection_rms(
+    data: HandEyeData,
+    X: ArrayLike,
+    *,
+    K: ArrayLike | None = None,
+    dist: ArrayLike | None = None,
+    iterations: int = 20,
+) -> tuple[float, FloatArray]:
+    """RMS reprojection error (px) of the session's corners with ``X`` held fixed, and the best ``Y`` (4, 4).
+
+    With X fixed and the measured hand poses, the one pose ``Y`` (the target in the base frame,
+    eye-in-hand; in the hand frame, eye-to-hand) that best reprojects every detected corner of every
+    station is found by Gauss-Newton (from the mean of :func:`predicted_Y`); the RMS is over all
+    corners and both pixel coordinates' norm (``sqrt(mean |u_pred - u|^2)``). ``K`` / ``dist``
+    default to the session's. For held-out data this measures how well X (and the intrinsics)
+    transfer: every station must be explained by one board pose.
+    """
+    from calgraph.estimation.geometry.lie import transform_from_twist
+    from calgraph.estimation.handeye.residuals import reprojection_residual
+
+    if data.pixels is None or data.target_points is None:
+        raise InputError("the reprojection RMS needs pixels and target points", field="pixels")
+    Km = np.asarray(data.K if K is None else K, dtype=float)
+    d = (
+        None
+        if (data.dist if dist is None else dist) is None
+        else np.asarray(data.dist if dist is None else dist, dtype=float)
+    )
+    X = np.asarray(X, dtype=float)
+    H = np.asarray(data.T_base_hand, dtype=float)
+    q = np.asarray(data.target_points, dtype=float)
+    px = np.asarray(data.pixels, dtype=float)
+    seen = [np.all(np.isfinite(px[i]), axis=1) for i in range(data.n_stations)]
+    Y = mean_pose(predicted_Y(data, X)) if data.T_cam_target is not None else np.eye(4)
+
+    def stack(Yc: FloatArray) -> tuple[FloatArray, FloatArray]:
+        rs, js = [], []
+        for i in range(data.n_stations):
+            r, _, jy, _ = reprojection_residual(data.setup, X, Yc, H[i], q[seen[i]], px[i][seen[i]], Km, d)
+            rs.append(r)
+            js.append(jy)
+        return np.concatenate(rs), np.concatenate(js)
+
+    r, J = stack(Y)
+    for _ in range(iterations):
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        Y = Y @ transform_from_twist(step)
+        r, J = stack(Y)
+        if np.linalg.norm(step) < 1e-12:
+            break
+    return float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2)), Y
