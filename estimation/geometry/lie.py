@@ -438,11 +438,11 @@ def _skew_batch(w: FloatArray) -> FloatArray:
 def invert_transform_batch(T: ArrayLike) -> FloatArray:
     """Inverses (K, 4, 4) of rigid transforms (K, 4, 4) (no validation)."""
     T = np.asarray(T, dtype=float)
-    out = np.zeros_like(T)
+    out = np.empty(T.shape)
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
     out[..., :3, :3] = Rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3])
-    out[..., 3, 3] = 1.0
+    out[..., :3, 3:] = -(Rt @ T[..., :3, 3:])
+    out[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
     return out
 
 
@@ -493,7 +493,8 @@ def se3_log_batch(T: ArrayLike) -> FloatArray:
     d = _coefficients(np.sqrt(np.einsum("ki,ki->k", w, w)), slice(5, 6))[:, :, None]
     t = T[:, :3, 3]
     # inverse of the SO(3) left Jacobian: I - W/2 + d W^2
-    u = t - 0.5 * np.einsum("kij,kj->ki", W, t) + d[:, 0] * np.einsum("kij,kj->ki", W @ W, t)
+    Wt = W @ T[:, :3, 3:]
+    u = t - 0.5 * Wt[:, :, 0] + d[:, 0] * (W @ Wt)[:, :, 0]
     return np.concatenate([w, u], axis=1)
 
 

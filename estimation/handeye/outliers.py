@@ -83,10 +83,14 @@ def find_outlier_stations(
     med = float(np.median(per))
     if not med > 0:
         return []
-    out = []
-    for i in np.argsort(-per):
-        q = float(chi2_dist.ppf(p, dof[i])) * med
-        if per[i] > ratio * med and chi2[i] > q:
+    out: list[OutlierStation] = []
+    cand = np.flatnonzero(per > ratio * med)  # the quantile (slow in scipy) only for these, in one call
+    if cand.size == 0:
+        return out
+    quant = dict(zip(cand.tolist(), (np.asarray(chi2_dist.ppf(p, dof[cand])) * med).tolist(), strict=True))
+    for i in cand[np.argsort(-per[cand])]:
+        q = quant[int(i)]
+        if chi2[i] > q:
             name = names[i] if names is not None else str(int(i))
             out.append(
                 OutlierStation(

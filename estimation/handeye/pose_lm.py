@@ -107,7 +107,7 @@ class _Problem:
 
     def error(self, X: FloatArray, Y: FloatArray, H: FloatArray) -> float:
         r = self.whiten(se3_log_batch(self.terms(X, Y, H)[1]))
-        return 0.5 * float(np.einsum("ki,ki->", r, r))
+        return 0.5 * float(np.vdot(r, r))
 
     def linearise(self, X: FloatArray, Y: FloatArray, H: FloatArray) -> tuple[FloatArray, ...]:
         """Whitened station residuals (N, 6), Jacobians w.r.t. (X, Y) (N, 6, 12) and the hand pose
@@ -138,7 +138,7 @@ _NONE = np.zeros(0)
 
 
 def _mv(M: NDArray[np.floating[Any]], v: NDArray[np.floating[Any]]) -> FloatArray:
-    return np.einsum("kij,kj->ki", M, v)
+    return (M @ v[..., None])[..., 0]
 
 
 def solve_pose_graph(
@@ -201,9 +201,10 @@ def solve_pose_graph(
         current = new_err
         e, Jp, Jh, p, Dp = prob.linearise(X, Y, H)
         JpT = np.swapaxes(Jp, 1, 2)
-        A = np.einsum("kij,kjl->il", JpT, Jp)  # (12, 12) block of (X, Y)
-        gp = np.einsum("kij,kj->i", JpT, e)
-        old_lin = 0.5 * float(np.einsum("ki,ki->", e, e) + (np.einsum("ki,ki->", p, p) if eiv else 0.0))
+        Jflat = Jp.reshape(-1, 12)
+        A = Jflat.T @ Jflat  # (12, 12) block of (X, Y)
+        gp = Jflat.T @ e.reshape(-1)
+        old_lin = 0.5 * float(np.vdot(e, e) + (np.vdot(p, p) if eiv else 0.0))
         if eiv:
             JhT, DpT = np.swapaxes(Jh, 1, 2), np.swapaxes(Dp, 1, 2)
             Hhh = JhT @ Jh + DpT @ Dp  # (N, 6, 6) hand blocks
@@ -214,9 +215,10 @@ def solve_pose_graph(
                 if eiv:
                     Hinv = np.linalg.inv(Hhh + lam * eye6)
                     K = Hph @ Hinv  # (N, 12, 6)
-                    S = A + lam * eye12 - np.einsum("kij,klj->il", K, Hph)
-                    dp = np.linalg.solve(S, np.einsum("kij,kj->i", K, gh) - gp)
-                    dh = _mv(Hinv, -gh - np.einsum("kji,j->ki", Hph, dp))
+                    Kf = K.transpose(1, 0, 2).reshape(12, -1)
+                    S = A + lam * eye12 - Kf @ Hph.transpose(1, 0, 2).reshape(12, -1).T
+                    dp = np.linalg.solve(S, Kf @ gh.reshape(-1) - gp)
+                    dh = _mv(Hinv, -gh - dp @ Hph)
                 else:
                     dp = np.linalg.solve(A + lam * eye12, -gp)
                 solved = bool(np.all(np.isfinite(dp)))
@@ -228,9 +230,9 @@ def solve_pose_graph(
                 if eiv:
                     le += _mv(Jh, dh)
                     lp = p + _mv(Dp, dh)
-                    new_lin = 0.5 * float(np.einsum("ki,ki->", le, le) + np.einsum("ki,ki->", lp, lp))
+                    new_lin = 0.5 * float(np.vdot(le, le) + np.vdot(lp, lp))
                 else:
-                    new_lin = 0.5 * float(np.einsum("ki,ki->", le, le))
+                    new_lin = 0.5 * float(np.vdot(le, le))
                 lin_change = old_lin - new_lin
                 if lin_change >= 0:
                     ex = se3_exp_batch(np.concatenate([dp.reshape(2, 6), dh]) if eiv else dp.reshape(2, 6))
