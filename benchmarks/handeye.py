@@ -328,6 +328,192 @@ def speed_table(cells: dict[tuple[float, float, float], dict[str, Any]], levels:
     return "\n".join(lines)
 
 
+def _subset(data: HandEyeData, idx: np.ndarray) -> HandEyeData:
+    """The stations ``idx`` of a session as a session of their own."""
+
+    def pick(a: Any) -> Any:
+        return None if a is None else np.asarray(a)[idx]
+
+    return replace(
+        data,
+        T_base_hand=np.asarray(data.T_base_hand)[idx],
+        T_cam_target=pick(data.T_cam_target),
+        observed_points=pick(data.observed_points),
+        pixels=pick(data.pixels),
+        joints=pick(data.joints),
+        truth=None,
+    )
+
+
+def cross_validation_table() -> str:
+    """Two-fold cross-validation on each real session: X (and intrinsics) from one half, scores on the other.
+
+    Each real session is split into its even and odd stations (both halves keep the session's
+    range of motions); every method estimates X on one half and is scored on the other: the spread
+    of the predicted target pose (:func:`target_spread`, PnP camera poses) and, where the session has
+    corner pixels, the RMS reprojection error of all held-out corners with X fixed and one best
+    target pose fitted (:func:`reprojection_rms`; the method's own intrinsics: the camera info's, or
+    the refined ones with ``refine_intrinsics``). Both folds are reported and their mean.
+    """
+    from calgraph import datasets
+    from calgraph.estimation.handeye import reprojection_rms, target_spread
+
+    quiet = {"covariance": False, "check_observability": False}
+    names = [n for n in ("st_handeye_calib_a", "ethz_real") if datasets.info(n).available]
+    if not names:
+        return "_No real hand/eye session is available here: cross-validation not measured._"
+    lines = [
+        "| session | method | spread rot (deg) even->odd / odd->even / mean | "
+        "spread trans (mm) even->odd / odd->even / mean | "
+        "held-out reprojection RMS (px) even->odd / odd->even / mean |",
+        "|---|---|---|---|---|",
+    ]
+    best_lines = []
+    for name in names:
+        data = datasets.load(name)
+        n = data.n_stations
+        folds = [(np.arange(0, n, 2), np.arange(1, n, 2)), (np.arange(1, n, 2), np.arange(0, n, 2))]
+        pixels = data.pixels is not None and data.K is not None
+        ests: dict[str, Callable[[HandEyeData], tuple[np.ndarray, Any, Any]]] = {}
+        if pixels:
+            ests["ours graph (reprojection, EIV)"] = lambda d: (
+                calibrate(d, residual="reprojection", **quiet).X,
+                None,
+                None,
+            )
+            ests["ours graph (reprojection, EIV, refine intrinsics)"] = lambda d: (lambda r: (r.X, r.K, r.dist))(
+                calibrate(d, residual="reprojection", refine_intrinsics=True, **quiet)
+            )
+            ests["ours graph (reprojection, EIV, Huber)"] = lambda d: (
+                calibrate(d, residual="reprojection", robust="huber", **quiet).X,
+                None,
+                None,
+            )
+        for k, f in estimators("pose").items():
+            ests[k] = lambda d, f=f: (f(d), None, None)
+        scores: dict[str, list[tuple[float, float, float]]] = {k: [] for k in ests}
+        for train, test in folds:
+            dtr, dte = _subset(data, train), _subset(data, test)
+            for k, f in ests.items():
+                try:
+                    X, K, dist = f(dtr)
+                    sp = target_spread(dte, X)
+                    rms = reprojection_rms(dte, X, K=K, dist=dist)[0] if pixels else float("nan")
+                    scores[k].append((sp.rot_rms_deg, 1e3 * sp.trans_rms_m, rms))
+                except Exception:  # noqa: BLE001 - a failed method is shown, not fatal
+                    scores[k].append((float("nan"),) * 3)
+        mean = {k: np.mean(np.array(v), axis=0) for k, v in scores.items()}
+        for j, label in enumerate(("rotation spread", "translation spread", "reprojection RMS")):
+            vals = {k: m[j] for k, m in mean.items() if np.isfinite(m[j])}
+            if vals:
+                b = min(vals, key=lambda k: vals[k])
+                g = [k for k in vals if k.startswith("ours graph")]
+                bg = min(g, key=lambda k: vals[k])
+                best_lines.append(
+                    f"- {name}, {label}: lowest {b} {vals[b]:.4g}; best calgraph graph {bg} {vals[bg]:.4g}"
+                    + ("" if b == bg else f" ({100 * (vals[bg] / vals[b] - 1):+.1f} %)")
+                )
+        for k, v in scores.items():
+            a = np.array(v)
+            m = mean[k]
+            cells = []
+            for j, fmt in ((0, "{:.4f}"), (1, "{:.3f}"), (2, "{:.3f}")):
+                if not np.all(np.isfinite(a[:, j])):
+                    cells.append("" if j == 2 and not pixels else "failed")
+                    continue
+                cells.append(" / ".join(fmt.format(x) for x in (*a[:, j], m[j])))
+            lines.append(f"| {name} | {k} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\nLowest mean per session and score:\n\n" + "\n".join(best_lines) + "\n"
+
+
+def speed_comparison(n: int = 20, sessions: int = 40, passes: int = 5, seed: int = 7) -> str:
+    """Interleaved timing of every method on the same sessions: median wall and CPU time, ratios to OpenCV's fastest.
+
+    Each pass runs every method once on every session, methods alternating, so a load change hits
+    all of them alike. CPU time (``time.thread_time``) is what the process itself spent: on a shared,
+    loaded machine the wall time of a ms-long call also counts the slices other processes get.
+    """
+    ds = [make_random_session(n, seed=seed + k) for k in range(sessions)]
+    quiet = {"covariance": False, "check_observability": False}
+    methods: dict[str, Callable[[HandEyeData], Any]] = {
+        "ours graph (pose, EIV)": lambda d: calibrate(d, **quiet),
+        "ours graph (pose, fixed hands)": lambda d: calibrate(d, errors_in_variables=False, **quiet),
+        "ours graph (pose, EIV), gtsam solver": lambda d: calibrate(d, solver="gtsam", **quiet),
+        "ours graph (pose, fixed hands), gtsam solver": lambda d: calibrate(
+            d, errors_in_variables=False, solver="gtsam", **quiet
+        ),
+    }
+    for m in LINEAR_METHODS:
+        methods[f"ours {m}"] = lambda d, m=m: solve_linear(d, m)
+    for m in CV_HE:
+        methods[f"OpenCV HE {m}"] = lambda d, m=m: opencv_hand_eye(d, m)
+    for m in CV_RW:
+        methods[f"OpenCV RW {m}"] = lambda d, m=m: opencv_robot_world(d, m)
+    for f in methods.values():  # warm-up: imports, the compiled kernel
+        f(ds[0])
+    wall: dict[str, list[float]] = {k: [] for k in methods}
+    cpu: dict[str, list[float]] = {k: [] for k in methods}
+    for _ in range(passes):
+        for d in ds:
+            for k, f in methods.items():
+                t0, c0 = time.perf_counter(), time.thread_time()
+                f(d)
+                cpu[k].append(time.thread_time() - c0)
+                wall[k].append(time.perf_counter() - t0)
+    mw = {k: float(np.median(v)) for k, v in wall.items()}
+    mc = {k: float(np.median(v)) for k, v in cpu.items()}
+    cv_w = min((k for k in mw if k.startswith("OpenCV")), key=lambda k: mw[k])
+    cv_c = min((k for k in mc if k.startswith("OpenCV")), key=lambda k: mc[k])
+    ours = "ours graph (pose, EIV)"
+    lines = [
+        f"**Speed** ({n} stations, {sessions} sessions x {passes} passes, methods interleaved; medians; "
+        f"load average {os.getloadavg()[0]:.2f} at the end)",
+        "",
+        "| method | wall (ms) | wall ratio to fastest OpenCV | CPU (ms) | CPU ratio to fastest OpenCV |",
+        "|---|---|---|---|---|",
+    ]
+    for k in sorted(mc, key=lambda k: mc[k]):
+        lines.append(
+            f"| {k} | {1e3 * mw[k]:.2f} | {mw[k] / mw[cv_w]:.1f} | {1e3 * mc[k]:.2f} | {mc[k] / mc[cv_c]:.1f} |"
+        )
+    lines += [
+        "",
+        f"One-stage solve (validation, closed-form start, LM, station residuals; no covariance): "
+        f"{1e3 * mw[ours]:.2f} ms wall, {1e3 * mc[ours]:.2f} ms CPU; fastest OpenCV method "
+        f"({cv_w}): {1e3 * mw[cv_w]:.2f} ms wall, ({cv_c}) {1e3 * mc[cv_c]:.2f} ms CPU; "
+        f"ratio {mw[ours] / mw[cv_w]:.1f}x wall, {mc[ours] / mc[cv_c]:.1f}x CPU.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def start_iterations(n: int = 20, sessions: int = 40, seed: int = 7) -> str:
+    """LM iterations of the one-stage solve from each closed-form start, and from its own optimum."""
+    ds = [make_random_session(n, seed=seed + k) for k in range(sessions)]
+    quiet = {"covariance": False, "check_observability": False}
+    its: dict[str, list[int]] = {}
+    for d in ds:
+        for m in LINEAR_METHODS:
+            its.setdefault(m, []).append(calibrate(d, init=m, **quiet).iterations)
+        ref = calibrate(d, **quiet)
+        from calgraph.estimation.handeye.pose_lm import solve_pose_graph
+
+        assert d.T_cam_target is not None
+        sig = np.array([d.sigmas.cam_rot_rad] * 3 + [d.sigmas.cam_trans_m] * 3)
+        hs = np.array([d.sigmas.hand_rot_rad] * 3 + [d.sigmas.hand_trans_m] * 3)
+        again = solve_pose_graph(d.setup, ref.X, ref.Y, d.T_base_hand, d.T_cam_target, sig, 1.0 / hs)
+        its.setdefault("the optimum's X, Y (hands at their measurements)", []).append(again.iterations)
+    lines = [
+        f"**Iterations by start** ({n} stations, {sessions} sessions; gtsam's LM stopping rule)",
+        "",
+        "| start | mean iterations | min | max |",
+        "|---|---|---|---|",
+    ]
+    for k, v in its.items():
+        lines.append(f"| {k} | {np.mean(v):.2f} | {min(v)} | {max(v)} |")
+    return "\n".join(lines) + "\n"
+
+
 def factor_overhead(n: int = 20, reps: int = 50) -> str:
     """Linearisation time of the station CustomFactors vs as many native BetweenFactorPose3 (same graph size)."""
     from calgraph.estimation.handeye import X_KEY, Y_KEY, build_graph, hand_key
@@ -368,6 +554,10 @@ def main() -> None:
     ap.add_argument("--png", default="docs/img/handeye_mc.png", help="plot of median error vs noise ('' for none)")
     ap.add_argument("--real-only", action="store_true", help="only the real-data spread table")
     ap.add_argument(
+        "--speed-only", action="store_true", help="only the interleaved speed comparison and the iterations by start"
+    )
+    ap.add_argument("--cross-validate", action="store_true", help="only the two-fold cross-validation on real data")
+    ap.add_argument(
         "--speed",
         action="store_true",
         help="only the speed table: the full run's 20-station pose cells (same seeds)",
@@ -395,6 +585,14 @@ def main() -> None:
         for m in miss:
             print(f"- {m}")
         return
+    if args.cross_validate:
+        print("**Cross-validation on real data** (X from one half of a session, scores on the other)\n")
+        print(cross_validation_table())
+        return
+    if args.speed_only:
+        print(speed_comparison())
+        print(start_iterations())
+        return
     if args.speed:
         from tqdm import tqdm
 
@@ -404,6 +602,8 @@ def main() -> None:
             for li, lv in enumerate(LEVELS):  # the 20-station pose cells of the full run, same seeds
                 cells[lv] = run_cell(20, lv, trials, args.seed + 100000 * 1 + 1000 * li, "pose", False, bar)
         print(speed_table(cells, LEVELS))
+        print(speed_comparison())
+        print(start_iterations())
         print(factor_overhead())
         return
     if args.real_only:
@@ -453,10 +653,13 @@ def main() -> None:
     print()
 
     print(speed_table(results[20], levels))
+    print(speed_comparison())
     print(factor_overhead() + "\n")
     print("**Real data** (spread of the predicted target pose T_base_target across stations)\n")
     print(real_data_table())
     print()
+    print("**Cross-validation on real data** (X from one half of a session, scores on the other)\n")
+    print(cross_validation_table())
     if misses:
         print("**Cells where the one-stage estimator is not the lowest median:**\n")
         for m in misses:
