@@ -236,10 +236,87 @@ def robustness(quick: bool) -> str:
     return "\n".join(rows)
 
 
+FILES_READ_GTSAM = [
+    "Klaus3.g2o",
+    "cityTrees_reduced_1k.g2o",
+    "edge_se3_trackxyz_example.g2o",
+    "edge_se3_trackxyz_missing_vertex.g2o",
+    "edge_se3_trackxyz_nonidentity_offset.g2o",
+    "edge_se3_trackxyz_zero_range.g2o",
+    "example.graph",
+    "example_with_vertices.g2o",
+    "known_landmark_localization_20.g2o",
+    "known_landmark_localization_3.g2o",
+    "sphere_smallnoise.graph",
+    "toyExample.g2o",
+    "victoriaPark_reduced_1k.g2o",
+    "w100.graph",
+    "w10000.graph",
+    "w100_30.g2o",
+    "noisyToyGraph.txt",
+    "pose2example.txt",
+    "pose3example.txt",
+    "pose3example-grid.txt",
+    "pose3example-offdiagonal.txt",
+    "pose3Localizationexample.txt",
+    "simpleGraph10gradIter.txt",
+    "sphere2500.txt",
+    "sphere2500_groundtruth.txt",
+    "victoria_park.txt",
+    "w20000.txt",
+    "T1_city10000_04.txt",
+]
+
+
+def files_read() -> str:
+    """The per-tag table of every g2o/TORO file of gtsam's Data/ folder and ../shared/datasets/posegraph."""
+    from collections import Counter
+
+    from calgraph.estimation.errors import InputError
+
+    rows = [
+        "| file | read (lines per tag) | unknown (warned) | outcome |",
+        "|---|---|---|---|",
+    ]
+    files: list[tuple[str, Path]] = []
+    gd = gtsam_data_dir()
+    if gd is not None:
+        files += [(f"gtsam Data/{n}", gd / n) for n in FILES_READ_GTSAM]
+    sd = shared_posegraph_dir()
+    if sd is not None:
+        files += [(f"shared posegraph/{f.name}", f) for f in sorted(sd.glob("*.g2o"))]
+    for label, path in files:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            tags = Counter(line.split(None, 1)[0] for line in fh if line.strip() and not line.startswith("#"))
+        try:
+            g = read_posegraph(path)
+        except InputError as exc:
+            read = ", ".join(f"{t} {n}" for t, n in sorted(tags.items()))
+            rows.append(f"| {label} | {read} | - | error: {exc.message} |")
+            continue
+        unknown = g.unknown_tags()
+        read = ", ".join(f"{t} {n}" for t, n in sorted(tags.items()) if t not in unknown)
+        unk = ", ".join(f"{t} {n}" for t, n in sorted(unknown.items())) or "-"
+        notes = [f"{g.dim}-D, {len(g.vertex_ids())} poses, {len(g.edges)} edges"]
+        if g.landmark_ids():
+            notes.append(f"{len(g.landmark_ids())} landmarks, {len(g.observations)} observations")
+        if g.priors:
+            notes.append(f"{len(g.priors)} pose priors")
+        if g.edge2_g2o_order:
+            notes.append(f"{g.edge2_g2o_order} EDGE2 in g2o order")
+        if g.hypotheses_dropped:
+            notes.append(f"multi-hypothesis EDGE2: first read, {g.hypotheses_dropped} alternatives not")
+        if not (g.edges or g.observations or g.priors):
+            notes.append("no measurements (nothing to solve)")
+        rows.append(f"| {label} | {read} | {unk} | loads: {'; '.join(notes)} |")
+        print(rows[-1], file=sys.stderr, flush=True)
+    return "\n".join(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions; skip the largest graphs")
-    ap.add_argument("--only", choices=["optima", "overhead", "robustness"])
+    ap.add_argument("--only", choices=["optima", "overhead", "robustness", "files"])
     args = ap.parse_args()
     print(f"gtsam {gtsam.__version__ if hasattr(gtsam, '__version__') else '4.3'}, numpy {np.__version__}\n")
     if args.only in (None, "optima"):
@@ -250,6 +327,9 @@ def main() -> None:
     if args.only in (None, "overhead"):
         print("### Overhead: whole pipeline vs plain gtsam (readG2o + LM, same tolerances), same run\n")
         print(overhead(args.quick) + "\n")
+    if args.only in (None, "files"):
+        print("### Files read (per tag, per file)\n")
+        print(files_read() + "\n")
     if args.only in (None, "robustness"):
         print("### Robustness: 10% random wrong loop closures (seed 0), GNC (TLS) + consensus refit\n")
         print(robustness(args.quick) + "\n")

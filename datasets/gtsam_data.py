@@ -105,7 +105,7 @@ SHARED_POSE_GRAPHS: dict[str, int] = {
     "sphere2500_sesync": 3,
     "smallGrid3D": 3,
     "tinyGrid3D": 3,
-    "kitti_00": 3,
+    "kitti_00": 2,
     "sphere_bignoise_vertex3": 3,
 }
 

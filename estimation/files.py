@@ -40,6 +40,7 @@ __all__ = [
     "decode_text",
     "key_path",
     "load_json",
+    "iter_lines",
     "read_bytes",
     "read_text",
     "to_jsonable",
@@ -89,6 +90,36 @@ def read_bytes(
     if max_bytes is not None and len(raw) > max_bytes:
         raise InputError(f"the {what} is larger than the limit of {max_bytes} bytes", path=p, field=field)
     return raw
+
+
+def iter_lines(
+    path: str | os.PathLike[str], *, what: str = "file", field: str | None = None
+) -> Iterable[tuple[int, str]]:
+    """``(line number, text)`` of every line of ``path``, read as a stream (memory bounded by the longest line).
+
+    The same :class:`InputError` as :func:`read_bytes` for a file that cannot be opened, and as
+    :func:`decode_text` (with the line) for bytes that are not UTF-8.
+    """
+    p = Path(path)
+    try:
+        f = open(p, "rb")  # noqa: SIM115  (closed below, after the last line)
+    except FileNotFoundError:
+        raise InputError(f"{what} not found", path=p, field=field) from None
+    except IsADirectoryError:
+        raise InputError(f"is a directory; expected a {what}", path=p, field=field) from None
+    except PermissionError:
+        raise InputError(f"permission denied: cannot read the {what}", path=_short(p), field=field) from None
+    except OSError as exc:
+        reason = "file name too long" if exc.errno == errno.ENAMETOOLONG else (exc.strerror or str(exc))
+        raise InputError(f"cannot read the {what}: {reason}", path=_short(p), field=field) from None
+    with f:
+        try:
+            for k, raw in enumerate(f, 1):
+                yield k, decode_text(raw, path=p, line=k, field=field)
+        except IsADirectoryError:
+            raise InputError(f"is a directory; expected a {what}", path=p, field=field) from None
+        except OSError as exc:
+            raise InputError(f"cannot read the {what}: {exc.strerror or exc}", path=_short(p), field=field) from None
 
 
 def decode_text(

@@ -14,6 +14,7 @@ Library use (what the end-to-end demo calls)::
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 import time
@@ -29,6 +30,7 @@ from calgraph.estimation.errors import InputError
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
 from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, PoseGraph, solve_posegraph
+from calgraph.estimation.posegraph.graph import check_pose_only
 from calgraph.estimation.posegraph.init import init_fallback_warning
 from calgraph.estimation.robust import check_width
 from calgraph.estimation.state.layout import log_posegraph
@@ -312,9 +314,23 @@ def posegraph(
             ctx.log(line)
     if graph.edge2_g2o_order:
         ctx.log(f"note: {graph.edge2_g2o_order} EDGE2 line(s) have their information in g2o order, read as such")
+    if graph.hypotheses_dropped:
+        ctx.log(
+            f"note: multi-hypothesis EDGE2 lines: the first hypothesis of each is read, {graph.hypotheses_dropped} "
+            "alternative(s) are not (the file has no information: gtsam's City10000 pose noise is used)"
+        )
+    if certify and not graph.pose_only:
+        check_pose_only(graph, "the SE-Sync certificate (--certify)")
+    if weights == "sesync" and not graph.pose_only:
+        check_pose_only(graph, "the SE-Sync objective (--weights sesync)")
     t_load = time.perf_counter() - t0
+    lm = (
+        f", {len(graph.landmark_ids())} landmarks, {len(graph.observations)} observations" if graph.observations else ""
+    )
+    pr = f", {len(graph.priors)} pose priors" if graph.priors else ""
     ctx.log(
-        f"pose graph: {graph.dim}-D, {len(graph.vertex_ids())} poses, {len(graph.edges)} edges ({t_load:.3f} s to load)"
+        f"pose graph: {graph.dim}-D, {len(graph.vertex_ids())} poses, {len(graph.edges)} edges{lm}{pr} "
+        f"({t_load:.3f} s to load)"
     )
     ctx.log(
         f"{init} initialisation, then {optimizer} (at most {max_iterations} iterations): "
@@ -340,6 +356,9 @@ def posegraph(
         "dim": graph.dim,
         "poses": len(sol.poses),
         "edges": len(graph.edges),
+        "landmarks": len(sol.landmarks),
+        "observations": len(graph.observations),
+        "priors": len(graph.priors),
         "unknown_tags": graph.unknown_tags(),
         "optimizer": sol.optimizer,
         "init": sol.init_method,
@@ -423,7 +442,7 @@ def posegraph(
         assert sol.problem is not None
         result["marginals"] = {str(k): v for k, v in marginal_covariances(sol.problem.graph, sol.values, keys).items()}
     if write:
-        out = PoseGraph(graph.dim, dict(sol.poses), list(graph.edges), set(graph.fixed), [], list(graph.comments))
+        out = dataclasses.replace(graph, poses=dict(sol.poses), landmarks=dict(sol.landmarks), unknown=[])
         (write_toro if os.fspath(write).endswith(".graph") else write_g2o)(out, write)
         result["written"] = write
     log_posegraph(ctx.state, graph, sol.initial, sol)

@@ -18,9 +18,18 @@ Objectives
   ``2 tau`` on translation entries, so that ``graph.error == f_SE-Sync``
   (gtsam's 0.5 cancels the 2).
 
-Gauge: the fixed ids (g2o ``FIX``), or the smallest id if none, get a
-``PriorFactor`` at their initial pose (sigma 1e-6); it costs nothing at the
-optimum because the objective is invariant to a global rigid motion.
+Gauge: the fixed ids (g2o ``FIX``), or the smallest id if none (and the graph has
+no pose prior), get a ``PriorFactor`` at their initial pose (sigma 1e-6); it costs
+nothing at the optimum because the objective is invariant to a global rigid motion.
+
+Landmarks (``weights="file"`` only) are gtsam Point2/Point3 variables at keys ``L(id)``
+(:func:`~calgraph.estimation.posegraph.graph.landmark_key`). A position observation
+(``EDGE_SE2_XY``, ``LANDMARK2``, ``LANDMARK``, ``EDGE_SE3_TRACKXYZ``) is the factor
+``r = T_world_sensor^-1 l - z`` with the file's information (``T_world_sensor = T_world_i``,
+times the ``PARAMS_SE3OFFSET`` of the line in 3-D), a bearing-range line (``BR``) gtsam's
+``BearingRangeFactor2D`` with the line's sigmas; pose priors (``EDGE_SE3_PRIOR``,
+``EDGE_PRIOR_SE2``) gtsam ``PriorFactor`` s (a prior on ``T_world_i T_offset`` is the prior
+``Z T_offset^-1`` on ``T_world_i`` with the information moved through the offset's adjoint).
 """
 
 from __future__ import annotations
@@ -34,7 +43,16 @@ from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.posegraph.certificate import sesync_weights
-from calgraph.estimation.posegraph.graph import Edge, PoseGraph, check_information, check_no_landmarks
+from calgraph.estimation.posegraph.graph import (
+    Edge,
+    Observation,
+    PoseGraph,
+    Prior,
+    check_information,
+    check_pose_only,
+    landmark_key,
+    observation_model,
+)
 from calgraph.estimation.robust import m_estimator
 
 __all__ = [
@@ -45,7 +63,11 @@ __all__ = [
     "build_graph",
     "gtsam_pose",
     "gtsam_poses",
+    "landmark_factor",
+    "landmarks_to_values",
     "model_pose",
+    "prior_factor",
+    "values_to_landmarks",
     "poses_to_values",
     "values_to_poses",
 ]
@@ -110,13 +132,83 @@ def values_to_poses(dim: int, values: Any, ids: list[int]) -> dict[int, FloatArr
     return out
 
 
+def landmarks_to_values(values: Any, landmarks: dict[int, FloatArray]) -> Any:
+    """Insert landmark positions ((2,) / (3,)) at keys ``L(id)`` into ``values``; returns it."""
+    for lid, x in landmarks.items():
+        values.insert(landmark_key(lid), np.asarray(x, dtype=float))
+    return values
+
+
+def values_to_landmarks(dim: int, values: Any, ids: list[int]) -> dict[int, FloatArray]:
+    """Landmark positions of ``ids`` from gtsam.Values (keys ``L(id)``)."""
+    at = values.atPoint2 if dim == 2 else values.atPoint3
+    return {k: np.asarray(at(landmark_key(k)), dtype=float).copy() for k in ids}
+
+
+def _position_factor(dim: int, pose_key: int, point_key: int, z: FloatArray, model: Any, offset: Any) -> Any:
+    """``r = (T_world_i T_offset)^-1 l - z`` as a gtsam CustomFactor (analytic Jacobians)."""
+    z = np.asarray(z, dtype=float)
+    R_off = None if offset is None else offset.rotation().matrix()
+    t_off = None if offset is None else offset.translation()
+    n = 3 if dim == 2 else 6
+
+    def error(this: Any, values: Any, H: Any) -> FloatArray:
+        T = values.atPose2(pose_key) if dim == 2 else values.atPose3(pose_key)
+        lm = values.atPoint2(point_key) if dim == 2 else values.atPoint3(point_key)
+        Hp = np.zeros((dim, n), order="F")
+        Hl = np.zeros((dim, dim), order="F")
+        q = T.transformTo(lm, Hp, Hl)
+        if R_off is not None:
+            q = R_off.T @ (q - t_off)
+            Hp, Hl = R_off.T @ Hp, R_off.T @ Hl
+        if H is not None:
+            H[0] = Hp
+            H[1] = Hl
+        return np.asarray(q - z, dtype=float)
+
+    return gtsam.CustomFactor(model, [pose_key, point_key], error)
+
+
+def landmark_factor(graph: PoseGraph, obs: Observation, robust: str | None = None, param: float | None = None) -> Any:
+    """The gtsam factor of one observation (module docstring); ``robust`` wraps its noise model."""
+    kind, z, w = observation_model(obs)
+    d = graph.dim
+    if kind == "bearing_range":
+        base = gtsam.noiseModel.Diagonal.Sigmas(w)
+    else:
+        base = gtsam.noiseModel.Gaussian.Information(w)
+    model = gtsam.noiseModel.Robust.Create(m_estimator(robust, param), base) if robust else base
+    lk = landmark_key(obs.landmark)
+    if kind == "bearing_range":
+        return gtsam.BearingRangeFactor2D(obs.pose, lk, gtsam.Rot2.fromAngle(float(z[0])), float(z[1]), model)
+    offset = None
+    if obs.offset is not None:
+        T = gtsam_pose(3, graph.offsets[obs.offset])
+        offset = None if T.equals(gtsam.Pose3(), 0.0) else T
+    return _position_factor(d, obs.pose, lk, z, model, offset)
+
+
+def prior_factor(graph: PoseGraph, prior: Prior) -> Any:
+    """The gtsam ``PriorFactorPose2/3`` of a pose prior (module docstring)."""
+    d = graph.dim
+    Z = gtsam_pose(d, prior.measurement)
+    info = prior.information if d == 2 else prior.information[np.ix_(_PERM3, _PERM3)]
+    if d == 3 and prior.offset is not None:
+        T_off = gtsam_pose(3, graph.offsets[prior.offset])
+        Z = Z.compose(T_off.inverse())
+        A_inv = np.linalg.inv(T_off.AdjointMap())
+        info = A_inv.T @ info @ A_inv
+    model = gtsam.noiseModel.Gaussian.Information(0.5 * (info + info.T))
+    return (gtsam.PriorFactorPose2 if d == 2 else gtsam.PriorFactorPose3)(prior.pose, Z, model)
+
+
 @dataclass
 class GtsamProblem:
     """A pose graph as gtsam objects.
 
-    ``graph`` holds the edge factors first (factor ``k`` is ``edges[k]``), then
-    the gauge priors; ``edge_graph`` holds only the edge factors (its error is
-    the reported cost).
+    ``graph`` holds the edge factors first (factor ``k`` is ``edges[k]``), then the
+    observations' and the pose priors' factors, then the gauge priors; ``edge_graph``
+    holds all but the gauge priors (its error is the reported cost).
     """
 
     graph: Any
@@ -144,7 +236,8 @@ def build_graph(
     """
     if weights not in WEIGHTS:
         raise InputError(f"unknown weights {weights!r}; expected one of {WEIGHTS}", field="--weights")
-    check_no_landmarks(graph)
+    if weights == "sesync":
+        check_pose_only(graph, "the SE-Sync objective (--weights sesync)")
     d = graph.dim
     fg = gtsam.NonlinearFactorGraph()
     if weights == "sesync":
@@ -157,8 +250,8 @@ def build_graph(
         rot_v = rot_mask.ravel(order="F")
         tr_v = tr_mask.ravel(order="F")
     # vectorised once: gtsam poses of the measurements and gtsam-ordered information matrices
-    Zs = gtsam_poses(d, np.stack([e.measurement for e in graph.edges]))
-    if weights == "file":
+    Zs = gtsam_poses(d, np.stack([e.measurement for e in graph.edges])) if graph.edges else []
+    if weights == "file" and graph.edges:
         infos = np.stack([e.information for e in graph.edges])
         check_information(infos, [e.line for e in graph.edges], graph.source)
         if d == 3:
@@ -179,9 +272,17 @@ def build_graph(
         kparam = robust_param if robust not in (None, "gnc") else (e.kernel[1] if e.kernel else None)
         model = gtsam.noiseModel.Robust.Create(m_estimator(kern, kparam), base) if kern else base
         fg.add((Between if weights == "file" else Frobenius)(e.i, e.j, Z, model))
+    kern_all = robust if robust not in (None, "gnc") else None
+    for o in graph.observations:
+        fg.add(landmark_factor(graph, o, kern_all, robust_param))
+    for pr in graph.priors:
+        fg.add(prior_factor(graph, pr))
     edge_graph = gtsam.NonlinearFactorGraph(fg)
     if anchors is None:
-        anchors = sorted(graph.fixed) if graph.fixed else [min(graph.vertex_ids())]
+        if graph.fixed:
+            anchors = sorted(graph.fixed)
+        else:
+            anchors = [] if graph.priors else [min(graph.vertex_ids())]
     prior_model = gtsam.noiseModel.Isotropic.Sigma(3 if d == 2 else 6, PRIOR_SIGMA)
     for a in anchors:
         P = gtsam_pose(d, initial[a])

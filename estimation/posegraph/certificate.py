@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import matrices_from_quat_xyzw
-from calgraph.estimation.posegraph.graph import PoseGraph
+from calgraph.estimation.posegraph.graph import PoseGraph, check_pose_only
 
 __all__ = ["sesync_weights", "sesync_cost", "data_matrix", "Certificate", "certify", "rotations_translations"]
 
@@ -183,6 +183,7 @@ def certify(
         Also estimate ``lambda_min(S)`` by shift-invert Lanczos (capped at 50
         restarts; None if it does not converge). The verdict never depends on it.
     """
+    check_pose_only(graph, "the SE-Sync certificate")
     ids = sorted(poses)
     d = graph.dim
     n = len(ids)

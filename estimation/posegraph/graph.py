@@ -21,11 +21,18 @@ Model (:class:`PoseGraph`)
 - ``fixed``: ids held fixed (g2o ``FIX``).
 - ``unknown``: ``(line, tag)`` of every line with a tag the reader does not
   read (reported, never silently dropped), ``comments``: comment lines.
-- ``landmark_lines``: ``(line, tag)`` of every landmark line (``VERTEX_XY``,
-  ``EDGE_SE2_XY``, ``LANDMARK2``, ``LANDMARK``, ``BR``, ``VERTEX_TRACKXYZ``,
-  ``EDGE_SE3_TRACKXYZ``): recognised but not modelled yet, so a graph with any
-  is refused by the solver (:func:`check_no_landmarks`) rather than solved
-  without them (a silently wrong answer).
+- ``landmarks``: landmark id -> position in the world frame, (2,) or (3,) (m);
+  landmark ids are their own name space (gtsam key ``L(id)``, :func:`landmark_key`).
+- ``observations``: :class:`Observation` of a landmark from a pose (position in
+  the pose's (sensor's) frame, or bearing and range), with the file's fields kept
+  as read so that a round trip is exact.
+- ``priors``: :class:`Prior` on a pose (g2o ``EDGE_SE3_PRIOR``, ``EDGE_PRIOR_SE2``).
+- ``offsets``: g2o ``PARAMS_SE3OFFSET`` id -> sensor pose in the body frame (7,).
+  A graph with landmarks or priors is solved with the file's weights only: the
+  SE-Sync objective and its certificate are for pose-only graphs
+  (:func:`check_pose_only`).
+- ``hypotheses_dropped``: alternative measurements of multi-hypothesis ``EDGE2``
+  lines (gtsam's ``T1_city10000_04.txt``) that were not read (the first is).
 - ``edge2_g2o_order``: how many TORO ``EDGE2`` lines had their information in
   g2o's order instead of TORO's (the reader tells them apart per line).
 
@@ -54,6 +61,12 @@ __all__ = [
     "PoseGraph",
     "check_information",
     "check_no_landmarks",
+    "check_pose_only",
+    "landmark_key",
+    "Observation",
+    "OBSERVATION_TAGS",
+    "Prior",
+    "observation_model",
     "information_blocks",
     "smallest_eigenvalues",
     "connected_components",
@@ -88,6 +101,81 @@ class Edge:
     line: int = 0
 
 
+#: observation tag -> (dimension, kind, number of numeric fields after the ids (and the offset id))
+OBSERVATION_TAGS: dict[str, tuple[int, str, int]] = {
+    "EDGE_SE2_XY": (2, "position", 5),  # x y I11 I12 I22 (information)
+    "LANDMARK2": (2, "position", 5),  # x y I11 I12 I22 (information)
+    "LANDMARK": (2, "position", 5),  # x y C11 C12 C22 (covariance; victoria_park.txt)
+    "BR": (2, "bearing_range", 4),  # bearing range sigma_bearing sigma_range
+    "EDGE_SE3_TRACKXYZ": (3, "position", 9),  # [offset id] x y z I11 I12 I13 I22 I23 I33
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Observation:
+    """A measurement of landmark ``landmark`` from pose ``pose``, as the file's ``tag`` says.
+
+    ``values``: the numeric fields after the ids (and after the offset id), as read
+    (:data:`OBSERVATION_TAGS` gives their layout); :func:`observation_model` turns them into
+    a measurement and its weight. ``offset``: ``PARAMS_SE3OFFSET`` id of the sensor
+    (``EDGE_SE3_TRACKXYZ``), else None. ``line``: 1-based line in the file (0 in memory).
+    """
+
+    tag: str
+    pose: int
+    landmark: int
+    values: FloatArray
+    line: int = 0
+    offset: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Prior:
+    """A prior ``T_world_pose`` (times the sensor ``offset``, if any) with its information (g2o order).
+
+    ``measurement``: (3,) or (7,) model pose; ``information``: (3, 3) or (6, 6), translation first.
+    """
+
+    tag: str
+    pose: int
+    measurement: FloatArray
+    information: FloatArray
+    line: int = 0
+    offset: int | None = None
+
+
+def landmark_key(landmark: int) -> int:
+    """gtsam key of a landmark: ``Symbol('l', id)`` (gtsam's readG2o and load2D use the same)."""
+    return (ord("l") << 56) | int(landmark)
+
+
+def observation_model(obs: Observation) -> tuple[str, FloatArray, FloatArray]:
+    """``(kind, measurement, weight)`` of an observation.
+
+    ``"position"``: measurement (d,) the landmark in the pose's (sensor's) frame, weight its
+    (d, d) information; ``"bearing_range"``: measurement (bearing rad, range m), weight the two
+    sigmas (rad, m).
+    """
+    v = obs.values
+    kind = OBSERVATION_TAGS[obs.tag][1]
+    if kind == "bearing_range":
+        return kind, v[:2].copy(), v[2:4].copy()
+    if obs.tag == "EDGE_SE3_TRACKXYZ":
+        z, upper = v[:3], v[3:9]
+        iu = np.triu_indices(3)
+        n = 3
+    else:
+        z, upper = v[:2], v[2:5]
+        iu = np.triu_indices(2)
+        n = 2
+    M: FloatArray = np.zeros((n, n))
+    M[iu] = upper
+    M = M + np.triu(M, 1).T
+    if obs.tag == "LANDMARK":
+        M = np.asarray(np.linalg.inv(M), dtype=np.float64)
+    return kind, z.copy(), M
+
+
 @dataclass
 class PoseGraph:
     """A pose graph: vertex poses, relative-pose edges, fixed ids (see the module docstring)."""
@@ -99,8 +187,14 @@ class PoseGraph:
     unknown: list[tuple[int, str]] = field(default_factory=list)
     comments: list[str] = field(default_factory=list)
     source: str | None = None
-    #: ``(line, tag)`` of landmark lines (recognised, not modelled: the solver refuses the graph)
-    landmark_lines: list[tuple[int, str]] = field(default_factory=list)
+    #: landmark id -> world position (2,) / (3,)
+    landmarks: dict[int, FloatArray] = field(default_factory=dict)
+    observations: list[Observation] = field(default_factory=list)
+    priors: list[Prior] = field(default_factory=list)
+    #: ``PARAMS_SE3OFFSET`` id -> sensor pose in the body frame (7,)
+    offsets: dict[int, FloatArray] = field(default_factory=dict)
+    #: alternative hypotheses of multi-hypothesis EDGE2 lines that were not read
+    hypotheses_dropped: int = 0
     #: TORO ``EDGE2`` lines whose information was written in g2o order (told apart per line; see posegraph_io)
     edge2_g2o_order: int = 0
 
@@ -108,12 +202,23 @@ class PoseGraph:
     def has_vertices(self) -> bool:
         return bool(self.poses)
 
+    @property
+    def pose_only(self) -> bool:
+        """No landmarks, observations or priors: the SE-Sync objective and certificate apply."""
+        return not (self.landmarks or self.observations or self.priors)
+
+    def landmark_ids(self) -> list[int]:
+        """Every landmark id (vertex or observed), sorted."""
+        return sorted(set(self.landmarks) | {o.landmark for o in self.observations})
+
     def vertex_ids(self) -> list[int]:
         """Every id that appears in a vertex or an edge, sorted."""
         ids = set(self.poses)
         for e in self.edges:
             ids.add(e.i)
             ids.add(e.j)
+        ids.update(o.pose for o in self.observations)
+        ids.update(p.pose for p in self.priors)
         return sorted(ids)
 
     def pose_matrix(self, vertex: int) -> FloatArray:
@@ -277,27 +382,32 @@ def check_information(
         )
 
 
-def check_no_landmarks(g: PoseGraph) -> None:
-    """:class:`InputError` if ``g`` has landmark lines: a solution without them would be silently wrong."""
-    if not g.landmark_lines:
+def check_pose_only(g: PoseGraph, what: str) -> None:
+    """:class:`InputError` naming ``what`` if ``g`` has landmarks or priors (SE-Sync is for pose-only graphs)."""
+    if g.pose_only:
         return
-    counts: dict[str, int] = {}
-    for _, tag in g.landmark_lines:
-        counts[tag] = counts.get(tag, 0) + 1
-    listed = ", ".join(f"{n} {t}" for t, n in counts.items())
+    parts = []
+    if g.landmark_ids():
+        parts.append(f"{len(g.landmark_ids())} landmarks ({len(g.observations)} observations)")
+    if g.priors:
+        parts.append(f"{len(g.priors)} pose priors")
     raise InputError(
-        f"the file has landmark lines ({listed}): calgraph solves pose graphs only (poses and relative-pose "
-        "edges), and a solution that ignored the landmarks would be wrong",
+        f"{what} is for pose-only graphs (poses and relative-pose edges); this graph has {' and '.join(parts)}: "
+        "solve it with --weights file (no certificate)",
         path=g.source,
-        line=g.landmark_lines[0][0],
     )
+
+
+#: the former name
+check_no_landmarks = check_pose_only
 
 
 def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = None) -> None:
     """Check references and connectivity; :class:`InputError` naming the line or the components."""
-    if not g.edges:
-        check_no_landmarks(g)  # a landmark-only file says so
-        raise InputError("pose graph has no edges", path=path)
+    if not (g.edges or g.observations or g.priors):
+        if not g.landmarks:
+            raise InputError("pose graph has no edges", path=path)
+        return  # a map (poses and landmarks, no measurements: gtsam's example_with_vertices.g2o); nothing to solve
     if g.poses:
         for e in g.edges:
             for v in (e.i, e.j):
@@ -305,16 +415,51 @@ def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = 
                     raise InputError(
                         f"edge refers to vertex {v}, which has no VERTEX line", path=path, line=e.line or None
                     )
+        for o in g.observations:
+            if o.pose not in g.poses:
+                raise InputError(
+                    f"{o.tag} refers to pose {o.pose}, which has no VERTEX line", path=path, line=o.line or None
+                )
+        for pr in g.priors:
+            if pr.pose not in g.poses:
+                raise InputError(
+                    f"{pr.tag} refers to pose {pr.pose}, which has no VERTEX line", path=path, line=pr.line or None
+                )
+    for o in g.observations:
+        if o.offset is not None and o.offset not in g.offsets:
+            raise InputError(
+                f"{o.tag} refers to PARAMS_SE3OFFSET {o.offset}, which is not defined", path=path, line=o.line or None
+            )
+    for pr in g.priors:
+        if pr.offset is not None and pr.offset not in g.offsets:
+            raise InputError(
+                f"{pr.tag} refers to PARAMS_SE3OFFSET {pr.offset}, which is not defined",
+                path=path,
+                line=pr.line or None,
+            )
+    if g.landmarks:
+        for o in g.observations:
+            if o.landmark not in g.landmarks:
+                raise InputError(
+                    f"{o.tag} refers to landmark {o.landmark}, which has no vertex line", path=path, line=o.line or None
+                )
     ids = g.vertex_ids()
     for f in g.fixed:
         if g.poses and f not in g.poses:
             raise InputError(f"FIX refers to vertex {f}, which has no VERTEX line", path=path)
     if check_connected:
-        comps = connected_components(ids, ((e.i, e.j) for e in g.edges))
-        if len(comps) > 1:
+        # landmarks join the poses that see them (named -1 - id here, to keep them apart from pose ids)
+        lids = [-1 - v for v in g.landmark_ids()]
+        pairs = [(e.i, e.j) for e in g.edges] + [(o.pose, -1 - o.landmark) for o in g.observations]
+        comps = connected_components(ids + lids, pairs)
+        anchored = {p.pose for p in g.priors}
+        if len(comps) > 1 and not (anchored and all(anchored.intersection(c) for c in comps)):
+
+            def name(v: int) -> str:
+                return str(v) if v >= 0 else f"landmark {-1 - v}"
 
             def show(c: list[int]) -> str:
-                return f"{len(c)} vertices [{', '.join(map(str, c[:5]))}{', ...' if len(c) > 5 else ''}]"
+                return f"{len(c)} vertices [{', '.join(map(name, c[:5]))}{', ...' if len(c) > 5 else ''}]"
 
             raise InputError(
                 f"pose graph is disconnected: {len(comps)} components: " + "; ".join(show(c) for c in comps[:5]),

@@ -24,9 +24,21 @@ from calgraph.estimation.posegraph.build import (
     values_to_poses,
 )
 from calgraph.estimation.posegraph.certificate import sesync_weights
-from calgraph.estimation.posegraph.graph import PoseGraph, pose_from_matrix, pose_matrix, smallest_eigenvalues
+from calgraph.estimation.posegraph.graph import (
+    PoseGraph,
+    observation_model,
+    pose_from_matrix,
+    pose_matrix,
+    smallest_eigenvalues,
+)
 
-__all__ = ["INITIALISATIONS", "init_fallback_warning", "initial_estimate", "translations_given_rotations"]
+__all__ = [
+    "INITIALISATIONS",
+    "init_fallback_warning",
+    "initial_estimate",
+    "initial_landmarks",
+    "translations_given_rotations",
+]
 
 FloatArray = NDArray[np.float64]
 INITIALISATIONS = ("file", "odometry", "chordal", "shonan")
@@ -163,6 +175,25 @@ def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArr
     return out
 
 
+def _random_rotations(d: int, n: int, seed: int = 0) -> Any:
+    """gtsam Values of ``n`` uniformly random Rot2/Rot3 at keys 0..n-1, from an explicit seed.
+
+    gtsam's ``initializeRandomly`` draws from one process-wide generator, so its start (and
+    Shonan's answer) would depend on how many Shonan runs came before in the process.
+    """
+    rng = np.random.default_rng(seed)
+    v = gtsam.Values()
+    if d == 2:
+        for k, th in enumerate(rng.uniform(-np.pi, np.pi, n).tolist()):
+            v.insert(k, gtsam.Rot2.fromAngle(th))
+    else:
+        q = rng.normal(size=(n, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        for k, (w, x, y, z) in enumerate(q.tolist()):
+            v.insert(k, gtsam.Rot3.Quaternion(w, x, y, z))
+    return v
+
+
 def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
     """Shonan rotation averaging (Dellaert et al., ECCV 2020; certifiable) with SE-Sync rotation weights,
     then the translations by linear least squares. Raises SolverError if gtsam throws.
@@ -188,7 +219,7 @@ def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
             sh = gtsam.ShonanAveraging3(
                 facs, gtsam.ShonanAveragingParameters3(gtsam.LevenbergMarquardtParams.CeresDefaults())
             )
-        rots, _ = sh.run(sh.initializeRandomly(), d, 10)
+        rots, _ = sh.run(_random_rotations(d, len(ids)), d, 10)
     except _GTSAM_ERRORS as exc:
         raise SolverError(_gtsam_failure(f"ShonanAveraging{d}", exc)) from exc
     R = {}
@@ -227,6 +258,8 @@ def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, 
         return _odometry_chain(graph), "odometry (file has no vertices)"
     if method == "odometry":
         return _odometry_chain(graph), "odometry"
+    if len(graph.edges) == len(graph.vertex_ids()) - 1:  # connected (validated) with n - 1 edges: a tree
+        return _odometry_chain(graph), f"odometry (the edges form a tree: composing them is exact, as {method} would be)"
     reasons: list[str] = []
     for m in ("chordal", "shonan")[("chordal", "shonan").index(method) :]:
         try:
@@ -243,3 +276,24 @@ def init_fallback_warning(requested: str, used: str) -> str | None:
     if "failed:" not in used:
         return None
     return f"warning: --init {requested} fell back to {used}"
+
+
+def initial_landmarks(
+    graph: PoseGraph, poses: dict[int, FloatArray], *, use_file: bool = True
+) -> dict[int, FloatArray]:
+    """Initial landmark positions (world frame): the file's (``use_file``), else each landmark's first
+    observation seen from its pose in ``poses`` (as gtsam's load2D initialises them)."""
+    out: dict[int, FloatArray] = {}
+    if use_file:
+        out.update({k: np.asarray(v, dtype=float) for k, v in graph.landmarks.items()})
+    d = graph.dim
+    for o in graph.observations:
+        if o.landmark in out:
+            continue
+        kind, z, _ = observation_model(o)
+        local = np.array([z[1] * np.cos(z[0]), z[1] * np.sin(z[0])]) if kind == "bearing_range" else z
+        T = pose_matrix(poses[o.pose])
+        if o.offset is not None:
+            T = T @ pose_matrix(graph.offsets[o.offset])
+        out[o.landmark] = T[:d, :d] @ local + T[:d, d]
+    return out

@@ -15,9 +15,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError, SolverError
-from calgraph.estimation.posegraph.build import GtsamProblem, build_graph, gtsam_pose, poses_to_values, values_to_poses
-from calgraph.estimation.posegraph.graph import PoseGraph, check_no_landmarks, odometry_edges
-from calgraph.estimation.posegraph.init import initial_estimate
+from calgraph.estimation.posegraph.build import (
+    GtsamProblem,
+    build_graph,
+    gtsam_pose,
+    landmarks_to_values,
+    poses_to_values,
+    values_to_landmarks,
+    values_to_poses,
+)
+from calgraph.estimation.posegraph.graph import PoseGraph, odometry_edges
+from calgraph.estimation.posegraph.init import initial_estimate, initial_landmarks
 from calgraph.estimation.solve import OPTIMIZERS, IterationHook, SolveResult, optimize
 
 __all__ = ["PoseGraphSolution", "ROBUST_KERNELS", "solve_and_certify", "solve_posegraph"]
@@ -33,7 +41,8 @@ class PoseGraphSolution:
     ``poses``: optimised id -> model pose; ``initial``: the start; costs in
     gtsam's ``0.5 * sum`` convention over the edge factors (for
     ``weights="sesync"`` ``final_cost`` equals the SE-Sync cost);
-    ``inliers``: (m,) per-edge flag (GNC weight > 0.5; all True otherwise).
+    ``inliers``: (m,) per-edge flag (GNC weight > 0.5; all True otherwise);
+    ``landmarks`` / ``initial_landmarks``: optimised / initial landmark positions (world frame).
     """
 
     poses: dict[int, FloatArray]
@@ -49,6 +58,8 @@ class PoseGraphSolution:
     time_s: float
     inliers: NDArray[np.bool_]
     gnc_weights: FloatArray | None = None
+    landmarks: dict[int, FloatArray] = field(default_factory=dict)
+    initial_landmarks: dict[int, FloatArray] = field(default_factory=dict)
     values: Any = field(default=None, repr=False)
     problem: GtsamProblem | None = field(default=None, repr=False)
 
@@ -221,14 +232,23 @@ def solve_posegraph(
         )
     if robust is not None and robust not in ROBUST_KERNELS:
         raise InputError(f"unknown robust kernel {robust!r}; expected one of {ROBUST_KERNELS}", field="--robust")
-    check_no_landmarks(graph)
+    if not graph.pose_only and (robust == "gnc" or optimizer == "isam2"):
+        what = "GNC" if robust == "gnc" else "iSAM2"
+        raise InputError(
+            f"{what} here streams or weighs relative-pose edges only; a graph with landmarks or priors is solved "
+            "with lm, gn or dogleg (robust kernels allowed)",
+            field="--robust" if robust == "gnc" else "--optimizer",
+        )
+    if not (graph.edges or graph.observations or graph.priors):
+        raise InputError("nothing to optimise: the graph has no edges, observations or priors", path=graph.source)
     if initial is None:
         initial, init_used = initial_estimate(graph, init)
     else:
         init_used = "given"
     ids = graph.vertex_ids()
+    lm0 = initial_landmarks(graph, initial, use_file=init_used == "file" or init_used == "given")
     problem = build_graph(graph, initial, weights=weights, robust=robust, robust_param=robust_param)
-    values0 = poses_to_values(graph.dim, {v: initial[v] for v in ids})
+    values0 = landmarks_to_values(poses_to_values(graph.dim, {v: initial[v] for v in ids}), lm0)
     initial_cost = float(problem.edge_graph.error(values0))
     gnc_w = None
     if robust == "gnc":
@@ -259,6 +279,8 @@ def solve_posegraph(
         time_s=res.time_s,
         inliers=inliers,
         gnc_weights=gnc_w,
+        landmarks=values_to_landmarks(graph.dim, res.values, sorted(lm0)),
+        initial_landmarks=lm0,
         values=res.values,
         problem=problem,
     )

@@ -313,8 +313,9 @@ def test_unreadable_files_are_named_input_errors(tmp_path):
     with pytest.raises(InputError, match="file not found"):
         read_g2o(tmp_path / "nope.g2o")
     (tmp_path / "bin.g2o").write_bytes(GOOD2.encode() + b"\xff\xfe\x00")
-    with pytest.raises(InputError, match=r"not a text file \(invalid start byte at byte 69\)"):
-        read_g2o(tmp_path / "bin.g2o")
+    with pytest.raises(InputError, match=r"not UTF-8 text \(byte 0xff at offset 0\)") as exc:
+        read_g2o(tmp_path / "bin.g2o")  # read as a stream: the line is named
+    assert exc.value.line == 4
 
 
 def test_disconnected_graph_names_its_components(tmp_path):
@@ -334,20 +335,17 @@ def test_unknown_tags_are_reported_not_swallowed(tmp_path):
     assert g.comments == ["# a comment"]
 
 
-def test_landmark_lines_are_recognised_and_the_solver_refuses_them(tmp_path):
-    from calgraph.estimation.posegraph import solve_posegraph
-
+def test_landmark_lines_are_read_as_landmarks_and_observations(tmp_path):
     p = tmp_path / "l.g2o"
     p.write_text(GOOD2 + "VERTEX_XY 9 1 2\n# a comment\nEDGE_SE2_XY 0 9 1 2 1 0 1\n")
     g = read_g2o(p)
-    assert g.unknown == [] and g.landmark_lines == [(4, "VERTEX_XY"), (6, "EDGE_SE2_XY")]
-    with pytest.raises(InputError, match=r"landmark lines \(1 VERTEX_XY, 1 EDGE_SE2_XY\)") as exc:
-        solve_posegraph(g)
-    assert exc.value.path == str(p) and exc.value.line == 4
+    assert g.unknown == [] and list(g.landmarks) == [9] and len(g.observations) == 1
+    o = g.observations[0]
+    assert (o.tag, o.pose, o.landmark, o.line, o.values.tolist()) == ("EDGE_SE2_XY", 0, 9, 6, [1, 2, 1, 0, 1])
     city = read_g2o(gtsam_data_dir() / "cityTrees_reduced_1k.g2o")
-    assert (len(city.poses), len(city.edges), len(city.landmark_lines), city.unknown) == (0, 999, 406, [])
-    with pytest.raises(InputError, match="406 LANDMARK2"):
-        build_graph(city, {v: np.zeros(3) for v in city.vertex_ids()})
+    assert (len(city.poses), len(city.edges), len(city.observations), city.unknown) == (0, 999, 406, [])
+    with pytest.raises(InputError, match=r"SE-Sync objective \(--weights sesync\) is for pose-only graphs"):
+        build_graph(city, {v: np.zeros(3) for v in city.vertex_ids()}, weights="sesync")
 
 
 def test_odometry_lines_carry_a_covariance_as_gtsam_load2d_reads_them(tmp_path):
@@ -358,10 +356,10 @@ def test_odometry_lines_carry_a_covariance_as_gtsam_load2d_reads_them(tmp_path):
     )
     g = read_toro(p)
     np.testing.assert_allclose(g.edges[0].information, np.diag([1e4, 2.5e5, 2.5e5]), rtol=1e-12)
-    assert g.landmark_lines == [(3, "LANDMARK")]
+    assert [(o.tag, o.line) for o in g.observations] == [("LANDMARK", 3)]
     gg, _ = gtsam.load2D(str(p))  # gtsam's reader for victoria_park.txt (noise format detected: covariance)
     poses = {0: np.zeros(3), 1: np.array([0.9, 0.1, 0.05]), 2: np.array([2.0, 0.3, 0.3])}
-    g.landmark_lines = []  # the pose part alone, to compare the ODOMETRY factors
+    g.observations = []  # the pose part alone, to compare the ODOMETRY factors
     ours = build_graph(g, poses).edge_graph.error(poses_to_values(2, poses))
     odo = gtsam.NonlinearFactorGraph()
     for k in range(gg.size()):
@@ -370,7 +368,7 @@ def test_odometry_lines_carry_a_covariance_as_gtsam_load2d_reads_them(tmp_path):
     assert odo.size() == 2
     assert ours == pytest.approx(odo.error(poses_to_values(2, poses)), rel=1e-12)
     vp = read_toro(gtsam_data_dir() / "victoria_park.txt")
-    assert (len(vp.edges), len(vp.landmark_lines)) == (6968, 3640)
+    assert (len(vp.edges), len(vp.observations)) == (6968, 3640)
 
 
 def test_missing_file_and_empty_file(tmp_path):
@@ -501,8 +499,11 @@ def test_edge3_without_information_reads_as_the_identity():
     assert gg.size() == 1  # gtsam 4.3 stops after the first such line
 
 
-def test_a_landmark_only_file_says_so(tmp_path):
+def test_a_map_without_measurements_is_read_and_not_solved(tmp_path):
+    from calgraph.estimation.posegraph import solve_posegraph
+
     p = _write(tmp_path / "lm.g2o", "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_TRACKXYZ 1 1 2 3\n")
-    with pytest.raises(InputError, match=r"landmark lines \(1 VERTEX_TRACKXYZ\)") as exc:
-        read_g2o(p)
-    assert exc.value.line == 2
+    g = read_g2o(p)
+    assert (len(g.poses), list(g.landmarks)) == (1, [1])
+    with pytest.raises(InputError, match="nothing to optimise"):
+        solve_posegraph(g)

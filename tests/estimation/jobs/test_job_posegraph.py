@@ -160,13 +160,21 @@ def test_certify_sets_sesync_weights_with_a_notice_and_rejects_file_weights_befo
     assert "(default file, or sesync with --certify)" in text
 
 
-def test_landmark_graph_is_refused_with_the_line_not_solved_without_its_landmarks(cli):
+def test_landmark_graph_is_solved_and_certify_says_it_is_for_pose_only_graphs(cli):
+    import json
+
     from calgraph.datasets.gtsam_data import gtsam_data_dir
 
-    r = cli("posegraph", "--input", str(gtsam_data_dir() / "victoriaPark_reduced_1k.g2o"), "--out", "v.rrd")
+    f = str(gtsam_data_dir() / "victoriaPark_reduced_1k.g2o")
+    r = cli("posegraph", "--input", f, "--json", "--out", "v.rrd")
+    assert r.code == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert (out["edges"], out["observations"], out["landmarks"]) == (999, 606, 48)  # 48 distinct landmark ids
+    assert out["final_cost"] < out["initial_cost"] and "unread tag" not in r.stderr
+    r = cli("posegraph", "--input", f, "--certify", "--out", "v2.rrd")
     assert r.code == 2
-    assert "victoriaPark_reduced_1k.g2o:" in r.stderr and "606 LANDMARK2" in r.stderr
-    assert "unread tag" not in r.stderr and "Traceback" not in r.stderr
+    assert "the SE-Sync certificate (--certify) is for pose-only graphs" in r.stderr and "606 observations" in r.stderr
+    assert "Traceback" not in r.stderr
 
 
 def _tum_ground_truth_of_the_solution(cli, tmp_path):
