@@ -16,8 +16,13 @@ Run: ``nice -n 10 python -m benchmarks.posegraph [--quick]``; prints markdown ta
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import re
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -313,10 +318,66 @@ def files_read() -> str:
     return "\n".join(rows)
 
 
+ONE_THREAD = {"SESYNC_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _sesync_binary() -> Path | None:
+    """The C++ SE-Sync peer: ``$SESYNC_BIN``, else ``build/sesync/build/bin/SE-Sync`` in the repository (built by
+    ``../shared/peers/se-sync/build.sh build/sesync``)."""
+    env = os.environ.get("SESYNC_BIN")
+    p = Path(env) if env else Path(__file__).resolve().parents[1] / "build/sesync/build/bin/SE-Sync"
+    return p if p.is_file() else None
+
+
+def speed(quick: bool) -> str:
+    """Whole process, 1 thread, same run: ``calgraph posegraph --certify`` against C++ SE-Sync, every shared file."""
+    sd = shared_posegraph_dir()
+    peer = _sesync_binary()
+    if sd is None or peer is None:
+        return "(shared datasets or the SE-Sync peer missing; see ../shared/peers/se-sync/README.md)"
+    reps = 3 if quick else 5
+    env = {**os.environ, **ONE_THREAD}
+    rows = [
+        "| file | poses | edges | SE-Sync s | calgraph s | ratio | calgraph in-job s | start-up + exit s "
+        "| f SE-Sync | f calgraph | rel. diff | both certified |",
+        "| --- | --: | --: | --: | --: | --: | --: | --: | --: | --: | --: | --- |",
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        for path in sorted(sd.glob("*.g2o")):
+            tp, to, tj = [], [], []
+            fp = fo = float("nan")
+            ok_p = ok_o = True
+            out: dict = {}
+            for _ in range(reps):  # interleaved, so that the load of the machine hits both alike
+                t = time.perf_counter()
+                r = subprocess.run([str(peer), str(path)], capture_output=True, text=True, env=env, check=False)
+                tp.append(time.perf_counter() - t)
+                m = re.search(r"RESULT_FULLPREC Fxhat=(\S+)", r.stdout)
+                fp = float(m.group(1)) if m else float("nan")
+                ok_p &= "Found global optimum" in r.stdout or "status=0" in r.stdout
+                cmd = [sys.executable, "-m", "calgraph", "posegraph", "--input", str(path), "--certify", "--json"]
+                cmd += ["--quiet", "--out", str(Path(tmp) / "x.rrd")]
+                t = time.perf_counter()
+                r = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+                to.append(time.perf_counter() - t)
+                out = json.loads(r.stdout) if r.stdout.strip().startswith("{") else {}
+                fo = float(out.get("final_cost", float("nan")))
+                ok_o &= out.get("certified") is True
+                tj.append(float(out.get("time_s", float("nan"))))
+            mp, mo, mj = statistics.median(tp), statistics.median(to), statistics.median(tj)
+            rows.append(
+                f"| {path.stem} | {out.get('poses', '')} | {out.get('edges', '')} | {mp:.2f} | {mo:.2f} | "
+                f"{mo / mp:.1f} | {mj:.2f} | {mo - mj:.2f} | {fp:.10g} | {fo:.10g} | {abs(fo - fp) / abs(fp):.1e} | "
+                f"{'yes' if ok_p and ok_o else '**no**'} |"
+            )
+            print(rows[-1], file=sys.stderr, flush=True)
+    return "\n".join(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions; skip the largest graphs")
-    ap.add_argument("--only", choices=["optima", "overhead", "robustness", "files"])
+    ap.add_argument("--only", choices=["optima", "overhead", "robustness", "files", "speed"])
     args = ap.parse_args()
     print(f"gtsam {gtsam.__version__ if hasattr(gtsam, '__version__') else '4.3'}, numpy {np.__version__}\n")
     if args.only in (None, "optima"):
@@ -327,6 +388,9 @@ def main() -> None:
     if args.only in (None, "overhead"):
         print("### Overhead: whole pipeline vs plain gtsam (readG2o + LM, same tolerances), same run\n")
         print(overhead(args.quick) + "\n")
+    if args.only in (None, "speed"):
+        print("### Time to a certified optimum: calgraph vs C++ SE-Sync (whole process, 1 thread, same run)\n")
+        print(speed(args.quick) + "\n")
     if args.only in (None, "files"):
         print("### Files read (per tag, per file)\n")
         print(files_read() + "\n")

@@ -24,7 +24,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"registered pose graph (default {DEFAULT_DATASET}); see `calgraph datasets list --kind posegraph`",
     )
     p.add_argument("--format", choices=FORMATS, default="auto", help="input format (default: by tags)")
-    p.add_argument("--optimizer", choices=OPTIMIZERS, default="lm", help="default lm")
+    p.add_argument(
+        "--optimizer",
+        choices=OPTIMIZERS,
+        help="default lm; newton (Riemannian Newton, second order) with the SE-Sync objective (--weights sesync or "
+        "--certify), where it is the default",
+    )
     p.add_argument("--init", choices=INITIALISATIONS, default="chordal", help="initial estimate (default chordal)")
     p.add_argument("--robust", choices=ROBUST_KERNELS, help="robust kernel on every edge, or gnc (outlier rejection)")
     p.add_argument("--robust-param", type=float, help="kernel width in whitened units (default per kernel)")

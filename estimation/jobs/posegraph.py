@@ -39,7 +39,7 @@ from calgraph.estimation.state.store import SharedState
 DEFAULT_DATASET = "pose3example-grid"
 #: choices of the options
 FORMATS = ("auto", "g2o", "toro")
-OPTIMIZERS = ("lm", "gn", "dogleg", "isam2")
+OPTIMIZERS = ("lm", "gn", "dogleg", "isam2", "newton")
 
 __all__ = ["posegraph", "DEFAULT_DATASET"]
 
@@ -212,7 +212,7 @@ def posegraph(
     input: str | None = None,
     dataset: str | None = None,
     format: str = "auto",
-    optimizer: str = "lm",
+    optimizer: str | None = None,
     init: str = "chordal",
     robust: str | None = None,
     robust_param: float | None = None,
@@ -239,7 +239,8 @@ def posegraph(
     """Optimise a pose graph and write it into ``state``; returns the result dict.
 
     Parameters are the options of ``calgraph posegraph``: ``input`` (a g2o or TORO file, read as
-    ``format``) or ``dataset`` (default pose3example-grid); ``optimizer``, ``init``, ``robust`` (a kernel
+    ``format``) or ``dataset`` (default pose3example-grid); ``optimizer`` (None: lm, or newton with the
+    SE-Sync objective), ``init``, ``robust`` (a kernel
     or gnc) and ``robust_param`` (width in whitened units), ``weights`` (file or sesync; None: file,
     or sesync with ``certify``, with a notice), ``max_iterations``; ``write`` (the optimised graph,
     TORO if it ends in .graph), ``certify`` (SE-Sync certificate: needs the SE-Sync objective, so
@@ -261,7 +262,7 @@ def posegraph(
     _check.text(input, "--input", optional=True)
     _check.text(dataset, "--dataset", optional=True)
     _check.choice(format, FORMATS, "--format")
-    _check.choice(optimizer, OPTIMIZERS, "--optimizer")
+    _check.choice(optimizer, OPTIMIZERS, "--optimizer", optional=True)
     _check.choice(init, INITIALISATIONS, "--init")
     _check.choice(robust, ROBUST_KERNELS, "--robust", optional=True)
     robust_param = check_width(_check.number(robust_param, "--robust-param", optional=True), field="--robust-param")
@@ -305,6 +306,14 @@ def posegraph(
         weights = "sesync" if certify else "file"
         if certify:
             ctx.log("note: --certify solves the SE-Sync objective (--weights sesync)")
+    if optimizer is None:
+        optimizer = "newton" if weights == "sesync" and robust is None else "lm"
+    if optimizer == "newton" and (weights != "sesync" or robust is not None):
+        raise InputError(
+            "--optimizer newton (Riemannian Newton) minimises the SE-Sync objective: use it with --weights sesync "
+            "(or --certify) and no --robust",
+            field="--optimizer",
+        )
     t0 = time.perf_counter()
     graph = _load(input, dataset, format)
     if graph.unknown and not ctx.quiet:

@@ -134,10 +134,68 @@ def _chordal(graph: PoseGraph) -> dict[int, FloatArray]:
     return values_to_poses(d, values, graph.vertex_ids())
 
 
-def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArray]) -> dict[int, FloatArray]:
+def _chordal_sesync(graph: PoseGraph) -> dict[int, FloatArray]:
+    """SE-Sync's chordal initialisation: rotations minimising ``sum_e kappa_e ||R_j - R_i R_ij||_F^2`` without
+    the orthogonality constraint (one sparse linear solve, the d rows independent), the root fixed at its
+    file orientation (or the identity), each block projected to SO(d) (SVD); then the translations
+    (:func:`translations_given_rotations`). Exact on a noise-free graph; the weights of the SE-Sync objective.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from calgraph.estimation.posegraph.certificate import rotations_translations
+
+    d = graph.dim
+    ids = graph.vertex_ids()
+    index = {v: k for k, v in enumerate(ids)}
+    n, m = len(ids), len(graph.edges)
+    _, kappa = sesync_weights(graph)
+    i = np.array([index[e.i] for e in graph.edges])
+    j = np.array([index[e.j] for e in graph.edges])
+    Rij, _ = rotations_translations(d, np.stack([e.measurement for e in graph.edges]))
+    w = np.sqrt(kappa)
+    # A (m d x n d): row (e, b): +w at column (j, b), -w R_ij[c, b] at column (i, c)  (r_j - r_i R_ij = 0)
+    rows, cols, vals = [], [], []
+    for b in range(d):
+        rows.append(np.arange(m) * d + b)
+        cols.append(j * d + b)
+        vals.append(w)
+        for c in range(d):
+            rows.append(np.arange(m) * d + b)
+            cols.append(i * d + c)
+            vals.append(-w * Rij[:, c, b])
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m * d, n * d))
+    root = min(graph.fixed) if graph.fixed else ids[0]
+    R_root = pose_matrix(graph.poses[root])[:d, :d] if root in graph.poses else np.eye(d)
+    r = index[root]
+    free = np.array([k for k in range(n * d) if not r * d <= k < (r + 1) * d])
+    N = (A.T @ A).tocsc()
+    rhs = -(N[free][:, r * d : (r + 1) * d] @ R_root.T)  # the d rows of the unknown R's, as columns
+    lu = spla.splu(
+        N[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+    )
+    Y = np.zeros((n * d, d))
+    Y[free] = lu.solve(np.asarray(rhs))
+    Y[r * d : (r + 1) * d] = R_root.T
+    blocks = Y.reshape(n, d, d).transpose(0, 2, 1)  # R_k = (rows of R_k)
+    U, _, Vt = np.linalg.svd(blocks)
+    D = np.ones((n, d))
+    D[:, -1] = np.sign(np.linalg.det(U @ Vt))
+    R = np.einsum("kab,kb,kbc->kac", U, D, Vt)
+    return translations_given_rotations(graph, {v: R[k] for k, v in enumerate(ids)})
+
+
+def translations_given_rotations(
+    graph: PoseGraph,
+    rotations: dict[int, FloatArray],
+    *,
+    root: int | None = None,
+    t_root: FloatArray | None = None,
+) -> dict[int, FloatArray]:
     """Model poses from fixed rotations ((d, d) each) and the translations minimising
-    ``sum_e tau_e ||t_j - t_i - R_i t_ij||^2`` (linear least squares, SE-Sync weights; anchor at the origin
-    or at its file position).
+    ``sum_e tau_e ||t_j - t_i - R_i t_ij||^2`` (linear least squares, SE-Sync weights); the ``root``
+    (default: the smallest fixed id, else the smallest id) at ``t_root`` (default: its file position,
+    else the origin).
     """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
@@ -156,13 +214,16 @@ def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArr
     rhs = np.einsum("mab,mb->ma", R[i], tij) * np.sqrt(tau)[:, None]  # (m, d)
     w = np.sqrt(tau)
     A = sp.csr_matrix((np.concatenate([w, -w]), (np.tile(np.arange(m), 2), np.concatenate([j, i]))), shape=(m, n))
-    root = min(graph.fixed) if graph.fixed else ids[0]
+    if root is None:
+        root = min(graph.fixed) if graph.fixed else ids[0]
     keep = np.array([k for k in range(n) if k != index[root]])
-    t_root = graph.poses[root][:d] if root in graph.poses else np.zeros(d)
+    if t_root is None:
+        t_root = graph.poses[root][:d] if root in graph.poses else np.zeros(d)
     Ar = A[:, keep]
     b = rhs - np.asarray(A[:, [index[root]]].todense()) * t_root[None, :]
     N = (Ar.T @ Ar).tocsc()
-    sol = spla.splu(N).solve(np.asarray(Ar.T @ b))
+    lu = spla.splu(N, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    sol = lu.solve(np.asarray(Ar.T @ b))
     t = np.zeros((n, d))
     t[keep] = sol
     t[index[root]] = t_root
@@ -236,7 +297,9 @@ def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
     return translations_given_rotations(graph, {v: G @ Rv for v, Rv in R.items()})
 
 
-def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, FloatArray], str]:
+def initial_estimate(
+    graph: PoseGraph, method: str = "file", *, weights: str = "file"
+) -> tuple[dict[int, FloatArray], str]:
     """Initial poses and the method actually used.
 
     ``"file"``: the file's vertices (falls back to ``"odometry"`` when the
@@ -244,7 +307,8 @@ def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, 
     prefers odometry edges; ``"chordal"``: gtsam's chordal relaxation
     (``InitializePose3`` in 3-D, LAGO in 2-D); ``"shonan"``: certifiable
     Shonan rotation averaging (gtsam ``ShonanAveraging2/3``) plus linear
-    least-squares translations.
+    least-squares translations. With ``weights="sesync"``, ``"chordal"`` is SE-Sync's own chordal
+    initialisation (the relaxation of the SE-Sync objective, one sparse solve, :func:`_chordal_sesync`).
 
     Never raises for a gtsam failure: chordal falls back to Shonan, Shonan to
     odometry; the method string then names the method used and why, e.g.
@@ -259,11 +323,21 @@ def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, 
     if method == "odometry":
         return _odometry_chain(graph), "odometry"
     if len(graph.edges) == len(graph.vertex_ids()) - 1:  # connected (validated) with n - 1 edges: a tree
-        return _odometry_chain(graph), f"odometry (the edges form a tree: composing them is exact, as {method} would be)"
+        return _odometry_chain(
+            graph
+        ), f"odometry (the edges form a tree: composing them is exact, as {method} would be)"
     reasons: list[str] = []
     for m in ("chordal", "shonan")[("chordal", "shonan").index(method) :]:
         try:
-            poses = _chordal(graph) if m == "chordal" else _shonan(graph)
+            if m == "chordal" and weights == "sesync" and graph.pose_only:
+                try:
+                    poses = _chordal_sesync(graph)
+                except (RuntimeError, np.linalg.LinAlgError) as exc:
+                    raise SolverError(f"SE-Sync chordal relaxation failed: {exc}") from exc
+            elif m == "chordal":
+                poses = _chordal(graph)
+            else:
+                poses = _shonan(graph)
         except SolverError as exc:
             reasons.append(f"{m} failed: {exc}")
             continue

@@ -28,10 +28,12 @@ from calgraph.estimation.posegraph.graph import PoseGraph, odometry_edges
 from calgraph.estimation.posegraph.init import initial_estimate, initial_landmarks
 from calgraph.estimation.solve import OPTIMIZERS, IterationHook, SolveResult, optimize
 
-__all__ = ["PoseGraphSolution", "ROBUST_KERNELS", "solve_and_certify", "solve_posegraph"]
+__all__ = ["PoseGraphSolution", "ROBUST_KERNELS", "SOLVERS", "solve_and_certify", "solve_posegraph"]
 
 FloatArray = NDArray[np.float64]
 ROBUST_KERNELS = ("huber", "cauchy", "gemanmcclure", "gnc")
+#: every optimizer: gtsam's batch ones, iSAM2, and Riemannian Newton (SE-Sync objective only)
+SOLVERS = (*OPTIMIZERS, "isam2", "newton")
 
 
 @dataclass
@@ -204,8 +206,10 @@ def solve_posegraph(
     graph
         The pose graph (file or in memory).
     optimizer
-        "lm", "gn", "dogleg" (batch, via :func:`calgraph.estimation.solve.optimize`) or
-        "isam2" (incremental, vertices streamed in id order).
+        "lm", "gn", "dogleg" (batch, via :func:`calgraph.estimation.solve.optimize`),
+        "isam2" (incremental, vertices streamed in id order) or "newton" (Riemannian Newton on the
+        SE-Sync objective, :mod:`calgraph.estimation.posegraph.newton`: quadratic convergence where
+        gtsam's GN/LM on that objective converge linearly; ``weights="sesync"`` only).
     init
         "file", "odometry", "chordal" or "shonan" (:func:`initial_estimate`); ignored if
         ``initial`` is given.
@@ -226,9 +230,12 @@ def solve_posegraph(
     SolverError
         gtsam failed.
     """
-    if optimizer not in (*OPTIMIZERS, "isam2"):
+    if optimizer not in SOLVERS:
+        raise InputError(f"unknown optimizer {optimizer!r}; expected one of {SOLVERS}", field="--optimizer")
+    if optimizer == "newton" and (weights != "sesync" or robust is not None):
         raise InputError(
-            f"unknown optimizer {optimizer!r}; expected one of {(*OPTIMIZERS, 'isam2')}", field="--optimizer"
+            "newton (Riemannian Newton) minimises the SE-Sync objective: use it with --weights sesync and no --robust",
+            field="--optimizer",
         )
     if robust is not None and robust not in ROBUST_KERNELS:
         raise InputError(f"unknown robust kernel {robust!r}; expected one of {ROBUST_KERNELS}", field="--robust")
@@ -242,7 +249,7 @@ def solve_posegraph(
     if not (graph.edges or graph.observations or graph.priors):
         raise InputError("nothing to optimise: the graph has no edges, observations or priors", path=graph.source)
     if initial is None:
-        initial, init_used = initial_estimate(graph, init)
+        initial, init_used = initial_estimate(graph, init, weights=weights)
     else:
         init_used = "given"
     ids = graph.vertex_ids()
@@ -256,6 +263,16 @@ def solve_posegraph(
         inliers = gnc_w > 0.5
     elif optimizer == "isam2":
         res = _isam2(problem, graph, values0, on_iteration)
+        inliers = np.ones(len(graph.edges), dtype=bool)
+    elif optimizer == "newton":
+        from calgraph.estimation.posegraph.newton import riemannian_newton
+
+        nr = riemannian_newton(graph, {v: initial[v] for v in ids}, max_iterations=max_iterations)
+        if on_iteration is not None:
+            for k in range(1, len(nr.costs)):
+                on_iteration(k, nr.costs[k - 1], nr.costs[k])
+        vals = poses_to_values(graph.dim, nr.poses)
+        res = SolveResult(vals, nr.iterations, nr.costs[0], nr.costs[-1], nr.costs[1:], nr.time_s)
         inliers = np.ones(len(graph.edges), dtype=bool)
     else:
         res = optimize(
@@ -287,7 +304,8 @@ def solve_posegraph(
 
 
 def solve_and_certify(graph: PoseGraph, *, init: str = "chordal", **kwargs: Any) -> tuple[PoseGraphSolution, Any]:
-    """Solve the SE-Sync problem (``weights="sesync"``) and certify it; if the certificate fails, retry once
+    """Solve the SE-Sync problem (``weights="sesync"``, Riemannian Newton unless ``optimizer`` says otherwise)
+    and certify it; if the certificate fails, retry once
     from the Shonan initialisation (certifiable rotation averaging), keeping the better certified answer.
 
     Returns ``(solution, certificate)`` (:class:`calgraph.estimation.posegraph.certificate.Certificate`); the solution's
@@ -295,6 +313,7 @@ def solve_and_certify(graph: PoseGraph, *, init: str = "chordal", **kwargs: Any)
     """
     from calgraph.estimation.posegraph.certificate import certify
 
+    kwargs.setdefault("optimizer", "newton")
     sol = solve_posegraph(graph, init=init, weights="sesync", **kwargs)
     cert = certify(graph, sol.poses)
     if cert.certified is True or init == "shonan":
