@@ -390,6 +390,14 @@ class _Buckets:
         """The tags read, in the order of their first line."""
         return list(self.texts)
 
+    def chunks(self, tag: str) -> Iterable[tuple[NDArray[np.int64], FloatArray, NDArray[np.int64]]]:
+        """The parsed blocks of ``tag`` one at a time, each dropped once consumed (bounded memory)."""
+        self.flush(tag)
+        blocks = self.parsed.pop(tag, [])
+        blocks.reverse()
+        while blocks:
+            yield blocks.pop()
+
     def take(self, tag: str) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.int64]]:
         """All lines of ``tag``: ``(ids (k, nids), values (k, n), line numbers (k,))``."""
         self.flush(tag)
@@ -475,72 +483,58 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     g = PoseGraph(dim=dim, unknown=unknown, comments=comments, source=str(p))
     present = buckets.tags()
     vertex_line: dict[int, int] = {}
-    edge_chunks: list[tuple[NDArray[np.int64], FloatArray, FloatArray, NDArray[np.int64]]] = []
-    for tag in (t for t in present if t in tags):
+    for tag in (t for t in present if t in tags and t.startswith("VERTEX")):
         ids2, vals, lines = buckets.take(tag)
         ln_list = lines.tolist()
-        if tag.startswith("VERTEX"):
-            _check_ids(ids2, lines, p, tag)
-            ids = ids2[:, 0]
-            if tag == "VERTEX3":
-                R = _rpy_to_matrix(vals[:, 3:6])
-                vals = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
-            elif tag == "VERTEX_SE3:QUAT":
-                _check_quaternions(vals[:, 3:], ln_list, p, tag)
-            for r, (vid, ln) in enumerate(zip(ids.tolist(), ln_list, strict=True)):
-                if vid in vertex_line:
-                    raise InputError(
-                        f"duplicate vertex id {vid} (first defined at line {vertex_line[vid]})", path=p, line=ln
-                    )
-                vertex_line[vid] = ln
-                g.poses[vid] = vals[r]
-            continue
-        ij = ids2
-        _check_ids(ij, lines, p, tag)
-        if tag == "EDGE_SE2":
-            meas, info = vals[:, :3], _symmetric_from_upper(vals[:, 3:], 3, _IU3)
-        elif tag == "EDGE2":
-            # per line: TORO's order, unless only g2o's order makes the information positive definite
-            toro = _symmetric_from_upper(vals[:, 3:], 3, _TORO2)
-            g2o = _symmetric_from_upper(vals[:, 3:], 3, _IU3)
-            use_g2o = ~smallest_eigenvalues(toro)[1] & smallest_eigenvalues(g2o)[1]
-            meas, info = vals[:, :3], np.where(use_g2o[:, None, None], g2o, toro)
-            g.edge2_g2o_order += int(use_g2o.sum())
-        elif tag == "ODOMETRY":  # victoria_park.txt: the covariance, upper triangle in g2o order (as gtsam)
-            cov = _symmetric_from_upper(vals[:, 3:], 3, _IU3)
-            _check_positive(cov, lines, p, tag, "covariance")
-            meas, info = vals[:, :3], np.linalg.inv(cov).astype(np.float64)
-        elif tag == "EDGE_SE3:QUAT":
-            _check_quaternions(vals[:, 3:7], ln_list, p, tag)
-            meas, info = vals[:, :7], _symmetric_from_upper(vals[:, 7:], 6, _IU6)
-        else:  # EDGE3
+        _check_ids(ids2, lines, p, tag)
+        ids = ids2[:, 0]
+        if tag == "VERTEX3":
             R = _rpy_to_matrix(vals[:, 3:6])
-            meas = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
-            info = _symmetric_from_upper(vals[:, 6:], 6, _IU6)
-        edge_chunks.append((ij, meas, info, lines))
+            vals = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
+        elif tag == "VERTEX_SE3:QUAT":
+            _check_quaternions(vals[:, 3:], ln_list, p, tag)
+        for r, (vid, ln) in enumerate(zip(ids.tolist(), ln_list, strict=True)):
+            if vid in vertex_line:
+                raise InputError(
+                    f"duplicate vertex id {vid} (first defined at line {vertex_line[vid]})", path=p, line=ln
+                )
+            vertex_line[vid] = ln
+            g.poses[vid] = vals[r]
+    sources = 0
+    for tag in (t for t in present if t in tags and not t.startswith("VERTEX")):
+        sources += 1
+        for ij, vals, lines in buckets.chunks(tag):  # one block of lines at a time: bounded temporaries
+            _check_ids(ij, lines, p, tag)
+            if tag == "EDGE_SE2":
+                meas, info = vals[:, :3], _symmetric_from_upper(vals[:, 3:], 3, _IU3)
+            elif tag == "EDGE2":
+                # per line: TORO's order, unless only g2o's order makes the information positive definite
+                toro = _symmetric_from_upper(vals[:, 3:], 3, _TORO2)
+                g2o = _symmetric_from_upper(vals[:, 3:], 3, _IU3)
+                use_g2o = ~smallest_eigenvalues(toro)[1] & smallest_eigenvalues(g2o)[1]
+                meas, info = vals[:, :3], np.where(use_g2o[:, None, None], g2o, toro)
+                g.edge2_g2o_order += int(use_g2o.sum())
+            elif tag == "ODOMETRY":  # victoria_park.txt: the covariance, upper triangle in g2o order (as gtsam)
+                cov = _symmetric_from_upper(vals[:, 3:], 3, _IU3)
+                _check_positive(cov, lines, p, tag, "covariance")
+                meas, info = vals[:, :3], np.linalg.inv(cov).astype(np.float64)
+            elif tag == "EDGE_SE3:QUAT":
+                _check_quaternions(vals[:, 3:7], lines.tolist(), p, tag)
+                meas, info = vals[:, :7], _symmetric_from_upper(vals[:, 7:], 6, _IU6)
+            else:  # EDGE3
+                R = _rpy_to_matrix(vals[:, 3:6])
+                meas = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
+                info = _symmetric_from_upper(vals[:, 6:], 6, _IU6)
+            _add_edges(g, ij, np.ascontiguousarray(meas), info, lines, kernel_at, p)
     if city[0]:
         ij, meas, dropped = _city_edge2(p, *city)
         lines = np.asarray(city[1], dtype=np.int64)
         _check_ids(ij, lines, p, "EDGE2")
-        edge_chunks.append((ij, meas, np.broadcast_to(_CITY_INFORMATION, (len(ij), 3, 3)), lines))
+        _add_edges(g, ij, meas, np.broadcast_to(_CITY_INFORMATION, (len(ij), 3, 3)), lines, kernel_at, p)
         g.hypotheses_dropped = dropped
-    if edge_chunks:
-        ij = np.concatenate([c[0] for c in edge_chunks])
-        meas = np.concatenate([c[1] for c in edge_chunks])
-        info = np.concatenate([c[2] for c in edge_chunks])
-        lines = np.concatenate([c[3] for c in edge_chunks])
-        order = np.argsort(lines, kind="stable")
-        ij, meas, info, lines = ij[order], meas[order], info[order], lines[order]
-        ln_list = lines.tolist()
-        check_information(info, ln_list, p, blocks_only=True)
-        self_loop = ij[:, 0] == ij[:, 1]
-        if self_loop.any():
-            r = int(np.argmax(self_loop))
-            raise InputError(f"edge from vertex {ij[r, 0]} to itself", path=p, line=ln_list[r])
-        g.edges = [
-            Edge(a, b, meas[r], info[r], kernel_at.get(ln), ln)
-            for r, ((a, b), ln) in enumerate(zip(ij.tolist(), ln_list, strict=True))
-        ]
+        sources += 1
+    if sources > 1:  # several edge tags: back to file order
+        g.edges.sort(key=lambda e: e.line)
     _read_landmarks(g, buckets, present, p)
     for r, (name, param, ln) in kernel_of_edge.items():
         if r >= len(g.edges):
@@ -561,6 +555,49 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
             g.fixed.add(vid)
     validate(g, check_connected=check_connected, path=p)
     return g
+
+
+def _add_edges(
+    g: PoseGraph,
+    ij: NDArray[np.int64],
+    meas: FloatArray,
+    info: FloatArray,
+    lines: NDArray[np.int64],
+    kernel_at: dict[int, tuple[str, float]],
+    p: Path,
+) -> None:
+    """Check one block of edges (information, self loops) and append them to ``g.edges``."""
+    ln_list = lines.tolist()
+    check_information(info, ln_list, p, blocks_only=True)
+    self_loop = ij[:, 0] == ij[:, 1]
+    if self_loop.any():
+        r = int(np.argmax(self_loop))
+        raise InputError(f"edge from vertex {ij[r, 0]} to itself", path=p, line=ln_list[r])
+    infos = _shared_rows(info)
+    g.edges.extend(
+        Edge(a, b, meas[r], infos[r], kernel_at.get(ln), ln)
+        for r, (a, b, ln) in enumerate(zip(ij[:, 0].tolist(), ij[:, 1].tolist(), ln_list, strict=True))
+    )
+
+
+def _shared_rows(info: FloatArray) -> Sequence[FloatArray]:
+    """The (k, n, n) information matrices as k arrays, one read-only array per distinct matrix.
+
+    Most files give every edge one of a few information matrices (intel, kitti_00, sphere2500: one):
+    sharing them saves an array object per edge (a third of a 2-D graph's memory). Read-only, so that
+    a write to one edge's matrix cannot change the others'.
+    """
+    k = len(info)
+    if k < 64:
+        return list(info)
+    flat = info.reshape(k, -1)
+    uniq, inverse = np.unique(flat, axis=0, return_inverse=True)
+    if len(uniq) > k // 4:
+        return list(info)
+    mats = [np.array(u.reshape(info.shape[1:])) for u in uniq]
+    for mtx in mats:
+        mtx.flags.writeable = False
+    return [mats[r] for r in inverse.reshape(-1).tolist()]
 
 
 def _read_landmarks(g: PoseGraph, buckets: _Buckets, present: list[str], p: Path) -> None:

@@ -402,6 +402,20 @@ def check_pose_only(g: PoseGraph, what: str) -> None:
 check_no_landmarks = check_pose_only
 
 
+def _one_component(nodes: NDArray[np.int64], a: NDArray[np.int64], b: NDArray[np.int64]) -> bool:
+    """Whether the sorted ``nodes`` with edges ``a[k] - b[k]`` form one connected component (scipy, no per-vertex
+    Python objects: bounded memory on large graphs)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as cc
+
+    n = len(nodes)
+    if n <= 1:
+        return True
+    ia, ib = np.searchsorted(nodes, a), np.searchsorted(nodes, b)
+    adj = coo_matrix((np.ones(len(ia), dtype=np.int8), (ia, ib)), shape=(n, n))
+    return bool(cc(adj, directed=False)[0] == 1)
+
+
 def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = None) -> None:
     """Check references and connectivity; :class:`InputError` naming the line or the components."""
     if not (g.edges or g.observations or g.priors):
@@ -450,8 +464,16 @@ def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = 
     if check_connected:
         # landmarks join the poses that see them (named -1 - id here, to keep them apart from pose ids)
         lids = [-1 - v for v in g.landmark_ids()]
-        pairs = [(e.i, e.j) for e in g.edges] + [(o.pose, -1 - o.landmark) for o in g.observations]
-        comps = connected_components(ids + lids, pairs)
+        a = np.fromiter((e.i for e in g.edges), np.int64, len(g.edges))
+        b = np.fromiter((e.j for e in g.edges), np.int64, len(g.edges))
+        if g.observations:
+            a = np.concatenate([a, np.fromiter((o.pose for o in g.observations), np.int64, len(g.observations))])
+            b = np.concatenate(
+                [b, np.fromiter((-1 - o.landmark for o in g.observations), np.int64, len(g.observations))]
+            )
+        comps = [ids + lids] if _one_component(np.array(sorted(ids + lids), dtype=np.int64), a, b) else None
+        if comps is None:  # name the components (the slower, per-vertex way)
+            comps = connected_components(ids + lids, zip(a.tolist(), b.tolist(), strict=True))
         anchored = {p.pose for p in g.priors}
         if len(comps) > 1 and not (anchored and all(anchored.intersection(c) for c in comps)):
 

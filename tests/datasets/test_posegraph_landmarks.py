@@ -285,3 +285,16 @@ def test_city10000_multi_hypothesis_edge2_lines_are_read():
     assert (e.i, e.j) == (int(first[1]), int(first[3]))
     np.testing.assert_array_equal(e.measurement, np.array(first[6:9], dtype=float))
     np.testing.assert_array_equal(e.information, np.diag([900.0, 900.0, 10000.0]))
+
+
+def test_reading_in_small_blocks_gives_the_same_graph(monkeypatch):
+    """The reader streams and parses blocks of lines per tag: block boundaries change nothing."""
+    import calgraph.datasets.posegraph_io as io
+
+    for name in ("victoria_park.txt", "example.graph", "known_landmark_localization_20.g2o", "w100_30.g2o"):
+        whole = read_posegraph(_data(name))
+        monkeypatch.setattr(io, "_CHUNK", 7)
+        small = read_posegraph(_data(name))
+        monkeypatch.undo()
+        _same_graph(whole, small)
+        assert [e.line for e in small.edges] == sorted(e.line for e in small.edges)
