@@ -24,9 +24,21 @@ from calgraph.estimation.posegraph.build import (
     values_to_poses,
 )
 from calgraph.estimation.posegraph.certificate import sesync_weights
-from calgraph.estimation.posegraph.graph import PoseGraph, pose_from_matrix, pose_matrix, smallest_eigenvalues
+from calgraph.estimation.posegraph.graph import (
+    PoseGraph,
+    observation_model,
+    pose_from_matrix,
+    pose_matrix,
+    smallest_eigenvalues,
+)
 
-__all__ = ["INITIALISATIONS", "init_fallback_warning", "initial_estimate", "translations_given_rotations"]
+__all__ = [
+    "INITIALISATIONS",
+    "init_fallback_warning",
+    "initial_estimate",
+    "initial_landmarks",
+    "translations_given_rotations",
+]
 
 FloatArray = NDArray[np.float64]
 INITIALISATIONS = ("file", "odometry", "chordal", "shonan")
@@ -122,10 +134,68 @@ def _chordal(graph: PoseGraph) -> dict[int, FloatArray]:
     return values_to_poses(d, values, graph.vertex_ids())
 
 
-def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArray]) -> dict[int, FloatArray]:
+def _chordal_sesync(graph: PoseGraph) -> dict[int, FloatArray]:
+    """SE-Sync's chordal initialisation: rotations minimising ``sum_e kappa_e ||R_j - R_i R_ij||_F^2`` without
+    the orthogonality constraint (one sparse linear solve, the d rows independent), the root fixed at its
+    file orientation (or the identity), each block projected to SO(d) (SVD); then the translations
+    (:func:`translations_given_rotations`). Exact on a noise-free graph; the weights of the SE-Sync objective.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from calgraph.estimation.posegraph.certificate import rotations_translations
+
+    d = graph.dim
+    ids = graph.vertex_ids()
+    index = {v: k for k, v in enumerate(ids)}
+    n, m = len(ids), len(graph.edges)
+    _, kappa = sesync_weights(graph)
+    i = np.array([index[e.i] for e in graph.edges])
+    j = np.array([index[e.j] for e in graph.edges])
+    Rij, _ = rotations_translations(d, np.stack([e.measurement for e in graph.edges]))
+    w = np.sqrt(kappa)
+    # A (m d x n d): row (e, b): +w at column (j, b), -w R_ij[c, b] at column (i, c)  (r_j - r_i R_ij = 0)
+    rows, cols, vals = [], [], []
+    for b in range(d):
+        rows.append(np.arange(m) * d + b)
+        cols.append(j * d + b)
+        vals.append(w)
+        for c in range(d):
+            rows.append(np.arange(m) * d + b)
+            cols.append(i * d + c)
+            vals.append(-w * Rij[:, c, b])
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m * d, n * d))
+    root = min(graph.fixed) if graph.fixed else ids[0]
+    R_root = pose_matrix(graph.poses[root])[:d, :d] if root in graph.poses else np.eye(d)
+    r = index[root]
+    free = np.array([k for k in range(n * d) if not r * d <= k < (r + 1) * d])
+    N = (A.T @ A).tocsc()
+    rhs = -(N[free][:, r * d : (r + 1) * d] @ R_root.T)  # the d rows of the unknown R's, as columns
+    lu = spla.splu(
+        N[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+    )
+    Y = np.zeros((n * d, d))
+    Y[free] = lu.solve(np.asarray(rhs))
+    Y[r * d : (r + 1) * d] = R_root.T
+    blocks = Y.reshape(n, d, d).transpose(0, 2, 1)  # R_k = (rows of R_k)
+    U, _, Vt = np.linalg.svd(blocks)
+    D = np.ones((n, d))
+    D[:, -1] = np.sign(np.linalg.det(U @ Vt))
+    R = np.einsum("kab,kb,kbc->kac", U, D, Vt)
+    return translations_given_rotations(graph, {v: R[k] for k, v in enumerate(ids)})
+
+
+def translations_given_rotations(
+    graph: PoseGraph,
+    rotations: dict[int, FloatArray],
+    *,
+    root: int | None = None,
+    t_root: FloatArray | None = None,
+) -> dict[int, FloatArray]:
     """Model poses from fixed rotations ((d, d) each) and the translations minimising
-    ``sum_e tau_e ||t_j - t_i - R_i t_ij||^2`` (linear least squares, SE-Sync weights; anchor at the origin
-    or at its file position).
+    ``sum_e tau_e ||t_j - t_i - R_i t_ij||^2`` (linear least squares, SE-Sync weights); the ``root``
+    (default: the smallest fixed id, else the smallest id) at ``t_root`` (default: its file position,
+    else the origin).
     """
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
@@ -144,13 +214,16 @@ def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArr
     rhs = np.einsum("mab,mb->ma", R[i], tij) * np.sqrt(tau)[:, None]  # (m, d)
     w = np.sqrt(tau)
     A = sp.csr_matrix((np.concatenate([w, -w]), (np.tile(np.arange(m), 2), np.concatenate([j, i]))), shape=(m, n))
-    root = min(graph.fixed) if graph.fixed else ids[0]
+    if root is None:
+        root = min(graph.fixed) if graph.fixed else ids[0]
     keep = np.array([k for k in range(n) if k != index[root]])
-    t_root = graph.poses[root][:d] if root in graph.poses else np.zeros(d)
+    if t_root is None:
+        t_root = graph.poses[root][:d] if root in graph.poses else np.zeros(d)
     Ar = A[:, keep]
     b = rhs - np.asarray(A[:, [index[root]]].todense()) * t_root[None, :]
     N = (Ar.T @ Ar).tocsc()
-    sol = spla.splu(N).solve(np.asarray(Ar.T @ b))
+    lu = spla.splu(N, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    sol = lu.solve(np.asarray(Ar.T @ b))
     t = np.zeros((n, d))
     t[keep] = sol
     t[index[root]] = t_root
@@ -161,6 +234,25 @@ def translations_given_rotations(graph: PoseGraph, rotations: dict[int, FloatArr
         M[:d, d] = t[k]
         out[v] = pose_from_matrix(M)
     return out
+
+
+def _random_rotations(d: int, n: int, seed: int = 0) -> Any:
+    """gtsam Values of ``n`` uniformly random Rot2/Rot3 at keys 0..n-1, from an explicit seed.
+
+    gtsam's ``initializeRandomly`` draws from one process-wide generator, so its start (and
+    Shonan's answer) would depend on how many Shonan runs came before in the process.
+    """
+    rng = np.random.default_rng(seed)
+    v = gtsam.Values()
+    if d == 2:
+        for k, th in enumerate(rng.uniform(-np.pi, np.pi, n).tolist()):
+            v.insert(k, gtsam.Rot2.fromAngle(th))
+    else:
+        q = rng.normal(size=(n, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        for k, (w, x, y, z) in enumerate(q.tolist()):
+            v.insert(k, gtsam.Rot3.Quaternion(w, x, y, z))
+    return v
 
 
 def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
@@ -188,7 +280,7 @@ def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
             sh = gtsam.ShonanAveraging3(
                 facs, gtsam.ShonanAveragingParameters3(gtsam.LevenbergMarquardtParams.CeresDefaults())
             )
-        rots, _ = sh.run(sh.initializeRandomly(), d, 10)
+        rots, _ = sh.run(_random_rotations(d, len(ids)), d, 10)
     except _GTSAM_ERRORS as exc:
         raise SolverError(_gtsam_failure(f"ShonanAveraging{d}", exc)) from exc
     R = {}
@@ -205,7 +297,9 @@ def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
     return translations_given_rotations(graph, {v: G @ Rv for v, Rv in R.items()})
 
 
-def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, FloatArray], str]:
+def initial_estimate(
+    graph: PoseGraph, method: str = "file", *, weights: str = "file"
+) -> tuple[dict[int, FloatArray], str]:
     """Initial poses and the method actually used.
 
     ``"file"``: the file's vertices (falls back to ``"odometry"`` when the
@@ -213,7 +307,8 @@ def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, 
     prefers odometry edges; ``"chordal"``: gtsam's chordal relaxation
     (``InitializePose3`` in 3-D, LAGO in 2-D); ``"shonan"``: certifiable
     Shonan rotation averaging (gtsam ``ShonanAveraging2/3``) plus linear
-    least-squares translations.
+    least-squares translations. With ``weights="sesync"``, ``"chordal"`` is SE-Sync's own chordal
+    initialisation (the relaxation of the SE-Sync objective, one sparse solve, :func:`_chordal_sesync`).
 
     Never raises for a gtsam failure: chordal falls back to Shonan, Shonan to
     odometry; the method string then names the method used and why, e.g.
@@ -227,10 +322,22 @@ def initial_estimate(graph: PoseGraph, method: str = "file") -> tuple[dict[int, 
         return _odometry_chain(graph), "odometry (file has no vertices)"
     if method == "odometry":
         return _odometry_chain(graph), "odometry"
+    if len(graph.edges) == len(graph.vertex_ids()) - 1:  # connected (validated) with n - 1 edges: a tree
+        return _odometry_chain(
+            graph
+        ), f"odometry (the edges form a tree: composing them is exact, as {method} would be)"
     reasons: list[str] = []
     for m in ("chordal", "shonan")[("chordal", "shonan").index(method) :]:
         try:
-            poses = _chordal(graph) if m == "chordal" else _shonan(graph)
+            if m == "chordal" and weights == "sesync" and graph.pose_only:
+                try:
+                    poses = _chordal_sesync(graph)
+                except (RuntimeError, np.linalg.LinAlgError) as exc:
+                    raise SolverError(f"SE-Sync chordal relaxation failed: {exc}") from exc
+            elif m == "chordal":
+                poses = _chordal(graph)
+            else:
+                poses = _shonan(graph)
         except SolverError as exc:
             reasons.append(f"{m} failed: {exc}")
             continue
@@ -243,3 +350,24 @@ def init_fallback_warning(requested: str, used: str) -> str | None:
     if "failed:" not in used:
         return None
     return f"warning: --init {requested} fell back to {used}"
+
+
+def initial_landmarks(
+    graph: PoseGraph, poses: dict[int, FloatArray], *, use_file: bool = True
+) -> dict[int, FloatArray]:
+    """Initial landmark positions (world frame): the file's (``use_file``), else each landmark's first
+    observation seen from its pose in ``poses`` (as gtsam's load2D initialises them)."""
+    out: dict[int, FloatArray] = {}
+    if use_file:
+        out.update({k: np.asarray(v, dtype=float) for k, v in graph.landmarks.items()})
+    d = graph.dim
+    for o in graph.observations:
+        if o.landmark in out:
+            continue
+        kind, z, _ = observation_model(o)
+        local = np.array([z[1] * np.cos(z[0]), z[1] * np.sin(z[0])]) if kind == "bearing_range" else z
+        T = pose_matrix(poses[o.pose])
+        if o.offset is not None:
+            T = T @ pose_matrix(graph.offsets[o.offset])
+        out[o.landmark] = T[:d, :d] @ local + T[:d, d]
+    return out
