@@ -12,6 +12,7 @@ gives the file.
 from __future__ import annotations
 
 import importlib.util
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache, partial
@@ -59,14 +60,15 @@ class PoseGraphFile:
 @cache
 def count_tags(path: Path) -> tuple[int, int]:
     """(vertices, edges) in a g2o/TORO file, counted by line tag (no parsing)."""
+    data = path.read_bytes().replace(b"\r\n", b"\n")
+    if re.search(rb"\n[ \t\f\v]+\S", data) is None and not data[:1].isspace():  # no indented line: count in C
+        data = b"\n" + data
+        return data.count(b"\nVERTEX"), data.count(b"\nEDGE")
     v = e = 0
-    with open(path, encoding="ascii", errors="replace") as f:
-        for line in f:
-            tag = line.split(None, 1)[0] if line.strip() else ""
-            if tag.startswith("VERTEX"):
-                v += 1
-            elif tag.startswith("EDGE"):
-                e += 1
+    for line in data.split(b"\n"):
+        tag = line.lstrip()
+        v += tag.startswith(b"VERTEX")
+        e += tag.startswith(b"EDGE")
     return v, e
 
 
