@@ -15,6 +15,14 @@ Usage: ``python -m benchmarks.mapmerge [--quick]``; prints markdown tables.
 3. Speed: two maps of about 500 points matched and solved (no prior), median
    time, against a brute-force all-pairs RANSAC (random triplets of A and B,
    no invariants) in the same run.
+4. Varied scenes (``--part scenes``, :func:`calgraph.datasets.mapmerge_scenes.make_merge_scene`:
+   four layouts, 2-4 view points, 6-40 common points, clutter, repeated rows, levelled or not,
+   priors of 0.5-5 deg / 0.05-0.5 m stated sigma): success, wrong merges and the error against
+   the oracle (factor graph on the true matches, no robust kernel) of the joint association
+   (the default) and of the paper's association (``association="paper"``, today's main), with
+   the prior (within its 3 sigma), without it, and with a prior 4-8 sigma off on one axis.
+5. Speed on 500-point maps (``--part speed500``): the joint association with and without the
+   prior against the paper's association in the same run.
 """
 
 from __future__ import annotations
@@ -28,7 +36,9 @@ from dataclasses import replace
 import numpy as np
 from tqdm import tqdm
 
+from calgraph.datasets.mapmerge_scenes import make_merge_scene
 from calgraph.datasets.mapmerge_synth import make_scene
+from calgraph.estimation import errors as mm_errors
 from calgraph.estimation import mapmerge as mm
 from calgraph.estimation.geometry import pose_error, umeyama
 
@@ -196,10 +206,98 @@ def speed_table(n_scenes: int, ransac_iterations: int) -> str:
     return "\n".join(lines)
 
 
+def _run(p, assoc: str, prior: bool):
+    """(outcome, time s, rot ratio, trans ratio): outcome "ok", "wrong" or "fail" against the oracle."""
+    cfg = mm.MatchConfig(association=assoc, gravity_aligned=p.gravity_aligned)
+    t0 = time.perf_counter()
+    try:
+        r = mm.merge_maps(
+            p.map_a,
+            p.map_b,
+            cfg,
+            prior_T_a_b=p.prior_T_a_b if prior else None,
+            prior_cov=p.prior_cov if prior else None,
+        )
+    except mm_errors.DegenerateError:
+        return "fail", time.perf_counter() - t0, np.nan, np.nan
+    dt = time.perf_counter() - t0
+    orc = mm.estimate_transform(p.map_a, p.map_b, p.true_matches, p.true_T_a_b, robust="none")
+    e, eo = pose_error(r.T_a_b, p.true_T_a_b), pose_error(orc.T_a_b, p.true_T_a_b)
+    # wrong: further from the truth than 6 sigma of the oracle (plus 1 deg / 5 cm)
+    wrong = e[0] > np.deg2rad(1.0 + 6 * orc.sigma_rot_deg) or e[1] > 0.05 + 6 * np.sqrt(3) * orc.sigma_trans_m
+    return ("wrong" if wrong else "ok"), dt, e[0] / max(eo[0], 1e-12), e[1] / max(eo[1], 1e-12)
+
+
+def scenes_table(n_scenes: int, with_paper: bool) -> str:
+    conds = [("joint", "prior"), ("joint", "none"), ("joint", "outlier")]
+    if with_paper:
+        conds += [("paper", "prior"), ("paper", "none")]
+    rows: dict = {c: [] for c in conds}
+    for seed in tqdm(range(n_scenes), desc="scenes", file=sys.stderr):
+        sc = make_merge_scene(seed)
+        bad = make_merge_scene(seed, prior_outlier=True)
+        for assoc, kind in conds:
+            p = bad.pair if kind == "outlier" else sc.pair
+            rows[(assoc, kind)].append((sc.n_common, *_run(p, assoc, kind != "none")))
+    lines = [
+        "| association | prior | scenes | target scenes (common points) | merged correctly in target | "
+        "wrong merges (all scenes) | within 1.05x oracle (rot and trans) | ratio to oracle, max | median time [s] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for assoc, kind in conds:
+        R = rows[(assoc, kind)]
+        need = 6 if kind == "prior" else 10
+        tgt = [r for r in R if r[0] >= need]
+        ok_t = sum(r[1] == "ok" for r in tgt)
+        wrong = sum(r[1] == "wrong" for r in R)
+        ok = [r for r in R if r[1] == "ok"]
+        within = sum(max(r[3], r[4]) <= 1.05 for r in ok)
+        worst = max((max(r[3], r[4]) for r in ok), default=np.nan)
+        prior_name = {"prior": "within 3 sigma", "none": "none", "outlier": "4-8 sigma off"}[kind]
+        lines.append(
+            f"| {assoc} | {prior_name} | {len(R)} | {len(tgt)} (>= {need}) | {ok_t}/{len(tgt)} "
+            f"({100 * ok_t / max(len(tgt), 1):.1f} %) | {wrong} | {within}/{len(ok)} | {worst:.3f} | "
+            f"{np.median([r[2] for r in R]):.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def speed500_table(n_scenes: int) -> str:
+    scenes = []
+    seed = 0
+    while len(scenes) < n_scenes and seed < 400:
+        sc = make_merge_scene(seed, layout="hall", density=30.0, n_views=4, n_common=40)
+        if all(450 <= m.n_points <= 550 for m in (sc.pair.map_a, sc.pair.map_b)):
+            scenes.append(sc)
+        seed += 1
+    res: dict = {}
+    for assoc, kind in (("joint", "prior"), ("joint", "none"), ("paper", "prior"), ("paper", "none")):
+        out = [_run(sc.pair, assoc, kind == "prior") for sc in tqdm(scenes, desc=f"{assoc}/{kind}", file=sys.stderr)]
+        res[(assoc, kind)] = out
+    sizes = [(sc.pair.map_a.n_points, sc.pair.map_b.n_points) for sc in scenes]
+    lines = [
+        f"{len(scenes)} hall scenes, maps of {sizes} points, 40 common points.",
+        "",
+        "| association | prior | median time [s] | correct merges | time ratio paper / joint |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for assoc, kind in res:
+        t = np.median([r[1] for r in res[(assoc, kind)]])
+        tj = np.median([r[1] for r in res[("joint", kind)]])
+        ok = sum(r[0] == "ok" for r in res[(assoc, kind)])
+        lines.append(f"| {assoc} | {kind} | {t:.3f} | {ok}/{len(scenes)} | {t / tj:.1f} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer scenes")
-    ap.add_argument("--part", choices=["all", "freedom", "accuracy", "speed"], default="all", help="which table")
+    ap.add_argument(
+        "--part",
+        choices=["all", "freedom", "accuracy", "speed", "scenes", "speed500"],
+        default="all",
+        help="which table",
+    )
     args = ap.parse_args()
     n = 8 if args.quick else 50
     grid = np.geomspace(0.01, 5.0, 28)
@@ -214,6 +312,13 @@ def main() -> None:
         ns = 2 if args.quick else 5
         print("\n### Speed (two maps of about 500 points)\n")
         print(speed_table(ns, 4000 if args.quick else 20000), flush=True)
+    if args.part in ("all", "scenes"):
+        n_sc = 12 if args.quick else 100
+        print(f"\n### Varied scenes ({n_sc} scenes of datasets.mapmerge_scenes)\n")
+        print(scenes_table(n_sc, with_paper=True), flush=True)
+    if args.part in ("all", "speed500"):
+        print("\n### Speed on 500-point maps\n")
+        print(speed500_table(2 if args.quick else 3), flush=True)
 
 
 if __name__ == "__main__":

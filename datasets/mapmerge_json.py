@@ -7,7 +7,9 @@ JSON format (``{"maps": [A, B]}``), each map::
      "stereo": {"baseline_m": .., "focal_px": .., "disparity_sigma_px": ..}}   # optional
 
 and optionally ``"prior_T_a_b": 4x4`` at the top level (a rough odometry
-guess of the transform taking map B's frame to map A's). Points are in their
+guess of the transform taking map B's frame to map A's) and ``"gravity_aligned": true`` (both
+maps are levelled, z up: ``T_a_b`` is a rotation about z and a translation, and map integration
+searches those 4 degrees of freedom). Points are in their
 own map's frame, metres. Any other key, at any level, is an :class:`InputError` naming the
 key's path (e.g. ``maps[0].stereo.focal``), where it belongs if it is a key of another level
 (``"stereo"`` at the top level belongs inside each map), and the keys accepted there.
@@ -38,7 +40,7 @@ __all__ = [
 ]
 
 #: the keys of each level of the format, in the documented order
-TOP_KEYS = ("maps", "prior_T_a_b")
+TOP_KEYS = ("maps", "prior_T_a_b", "gravity_aligned")
 MAP_KEYS = ("points", "point_view", "view_points", "fov_deg", "range_m", "stereo")
 STEREO_KEYS = ("baseline_m", "focal_px", "disparity_sigma_px")
 
@@ -84,7 +86,7 @@ def parse_map(obj: Any, *, path: str = "<input>", where: str = "maps[0]", name: 
         MAP_KEYS,
         where=where,
         path=path,
-        belongs={"maps": top, "prior_T_a_b": top} | dict.fromkeys(STEREO_KEYS, in_stereo),
+        belongs={"maps": top, "prior_T_a_b": top, "gravity_aligned": top} | dict.fromkeys(STEREO_KEYS, in_stereo),
     )
     pts = _finite_array(_field(obj, "points", path, where), (3,), path, f"{where}.points")
     pv_raw = _field(obj, "point_view", path, where)
@@ -128,7 +130,7 @@ def parse_map(obj: Any, *, path: str = "<input>", where: str = "maps[0]", name: 
             STEREO_KEYS,
             where=f"{where}.stereo",
             path=path,
-            belongs=dict.fromkeys(MAP_KEYS, in_map) | {"maps": top, "prior_T_a_b": top},
+            belongs=dict.fromkeys(MAP_KEYS, in_map) | {"maps": top, "prior_T_a_b": top, "gravity_aligned": top},
         )
         stereo = StereoParams(
             baseline_m=_positive(s.get("baseline_m", stereo.baseline_m), path, f"{where}.stereo.baseline_m"),
@@ -151,7 +153,8 @@ def parse_map(obj: Any, *, path: str = "<input>", where: str = "maps[0]", name: 
 
 
 def read_mapmerge_json(path: str | os.PathLike[str]) -> MapPair:
-    """Read ``{"maps": [A, B], "prior_T_a_b"?: 4x4}``; :class:`InputError` naming file and field on bad input.
+    """Read ``{"maps": [A, B], "prior_T_a_b"?: 4x4, "gravity_aligned"?: bool}``; :class:`InputError` naming
+    file and field on bad input.
 
     The file is read by :func:`calgraph.estimation.files.load_json`: a missing file, a directory,
     binary bytes or invalid JSON (with its line) are input errors too.
@@ -178,7 +181,10 @@ def read_mapmerge_json(path: str | os.PathLike[str]) -> MapPair:
             prior = as_transform(doc["prior_T_a_b"], field="prior_T_a_b")
         except InputError as exc:
             raise InputError(exc.message, path=p, field="prior_T_a_b") from None
-    return MapPair(a, b, prior, source=p)
+    levelled = doc.get("gravity_aligned", False)
+    if not isinstance(levelled, bool):
+        raise InputError(f"expected true or false, got {levelled!r}", path=p, field="gravity_aligned")
+    return MapPair(a, b, prior, source=p, gravity_aligned=levelled)
 
 
 def map_to_json(m: LocalMap) -> dict[str, Any]:
@@ -202,4 +208,6 @@ def write_mapmerge_json(path: str | os.PathLike[str], pair: MapPair) -> None:
     doc: dict[str, Any] = {"maps": [map_to_json(pair.map_a), map_to_json(pair.map_b)]}
     if pair.prior_T_a_b is not None:
         doc["prior_T_a_b"] = np.asarray(pair.prior_T_a_b).tolist()
+    if pair.gravity_aligned:
+        doc["gravity_aligned"] = True
     write_atomic(path, json.dumps(doc), field="path")

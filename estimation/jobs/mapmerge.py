@@ -97,6 +97,7 @@ def mapmerge(
         search=search,
         final=final,
         seed=int(ctx.seed),
+        gravity_aligned=pair.gravity_aligned,
     ).validate()
     prior = None if no_prior else pair.prior_T_a_b
     ctx.log(

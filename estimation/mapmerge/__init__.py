@@ -42,6 +42,9 @@ Modules:
 - :mod:`.overlap`: the overlapping view field under a transform (:func:`overlap_masks`).
 - :mod:`.hypotheses`: minimal sets and candidate transforms (:func:`generate_hypotheses`, :func:`kabsch_batch`).
 - :mod:`.matching`: evaluation, thresholds, the chi-square gate (:func:`match_maps`, :func:`select_matching`).
+- :mod:`.joint`: joint-compatibility association, the default of :func:`merge_maps` (:func:`associate`,
+  :func:`jcbb`, the acceptance :func:`joint_test`): JCBB around the prior with its covariance, 4-point
+  sets ranked by the joint Mahalanobis distance of their pair distances, a 4-DOF search for levelled maps.
 - :mod:`.graph`: the factor graph of ``T_a_b`` and its solve (:func:`estimate_transform`).
 - :mod:`.casadi`: the CasADi re-solve (:func:`cross_check_casadi`).
 - :mod:`.fusion`: the merged map (:func:`fuse_maps`).
@@ -61,7 +64,14 @@ from calgraph import _lazy
 
 if TYPE_CHECKING:
     from calgraph.estimation.mapmerge.casadi import cross_check_casadi
-    from calgraph.estimation.mapmerge.config import EVALUATIONS, FINALS, SEARCHES, THRESHOLDS, MatchConfig
+    from calgraph.estimation.mapmerge.config import (
+        ASSOCIATIONS,
+        EVALUATIONS,
+        FINALS,
+        SEARCHES,
+        THRESHOLDS,
+        MatchConfig,
+    )
     from calgraph.estimation.mapmerge.freedom import (
         SweepResult,
         freedom_from_success,
@@ -71,6 +81,7 @@ if TYPE_CHECKING:
     from calgraph.estimation.mapmerge.fusion import MergedMap, fuse_maps
     from calgraph.estimation.mapmerge.graph import ROBUST_KERNELS, TransformEstimate, estimate_transform
     from calgraph.estimation.mapmerge.hypotheses import HypothesisSet, generate_hypotheses, kabsch_batch
+    from calgraph.estimation.mapmerge.joint import JointMatching, JointTest, associate, jcbb, joint_test
     from calgraph.estimation.mapmerge.localmap import LocalMap, MapPair, in_view_field, is_planar, observe_points
     from calgraph.estimation.mapmerge.matching import (
         Matching,
@@ -94,6 +105,12 @@ _PUBLIC: dict[str, str] = {
     "SEARCHES": "config",
     "FINALS": "config",
     "MatchConfig": "config",
+    "ASSOCIATIONS": "config",
+    "JointMatching": "joint",
+    "JointTest": "joint",
+    "associate": "joint",
+    "jcbb": "joint",
+    "joint_test": "joint",
     "overlap_masks": "overlap",
     "HypothesisSet": "hypotheses",
     "generate_hypotheses": "hypotheses",
@@ -128,6 +145,12 @@ __all__ = [
     "SEARCHES",
     "FINALS",
     "MatchConfig",
+    "ASSOCIATIONS",
+    "JointMatching",
+    "JointTest",
+    "associate",
+    "jcbb",
+    "joint_test",
     "overlap_masks",
     "HypothesisSet",
     "generate_hypotheses",

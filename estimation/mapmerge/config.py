@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
 
-__all__ = ["EVALUATIONS", "THRESHOLDS", "SEARCHES", "FINALS", "MatchConfig"]
+__all__ = ["ASSOCIATIONS", "EVALUATIONS", "THRESHOLDS", "SEARCHES", "FINALS", "MatchConfig"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -17,6 +17,7 @@ EVALUATIONS = ("fixed", "gradual")
 THRESHOLDS = ("fixed", "variable")
 SEARCHES = ("overlap", "all")
 FINALS = ("gate", "threshold")
+ASSOCIATIONS = ("joint", "paper")
 
 
 @dataclass(frozen=True)
@@ -71,8 +72,37 @@ class MatchConfig:
         overlapping view field under the final ``T_a_b`` (of the map with fewer such
         points); otherwise the matching is ambiguous (e.g. a shift along repeated
         structure) and :func:`merge_maps` refuses it.
+    min_explained_prior
+        The same share when the matching is also jointly compatible with a prior (association
+        "joint"): the prior is independent evidence against a shifted match.
     seed
         Seed of the anchor subsampling and set drawing.
+    association
+        "joint" (default): joint compatibility (:mod:`.joint`): JCBB around the prior, 4-point
+        sets ranked by the joint Mahalanobis distance of their pair distances, acceptance by the
+        joint test; the threshold settings then do not steer the search. "paper": the threshold
+        search of the paper (:func:`~calgraph.estimation.mapmerge.matching.match_maps`) with the
+        hard prior gate (what the freedom-of-threshold sweep measures).
+    gravity_aligned
+        Both maps are levelled (z up): search and test a 4-DOF ``T_a_b`` (yaw and translation).
+    stop_explained
+        The search stops early once a hypothesis matches this share of its overlap.
+    fit_probability
+        Probability of the acceptance gates (the fit's chi-square and the prior's consistency).
+    ambiguity_ratio
+        A merge is refused when a second, incompatible hypothesis matches at least this share
+        of the chosen one's matches.
+    jcbb_max_observations, jcbb_max_nodes, jcbb_groups
+        With a prior, JCBB runs on up to ``jcbb_groups`` groups of this many points of B (those with
+        the fewest candidates under the prior first), with this node budget each; each result is
+        extended to all points by sequential joint compatibility.
+    sets_per_round, fits_per_round, extend_per_round, max_tuples_per_set
+        Work per round of the minimal-set search: minimal sets of A, Kabsch fits of the best-ranked
+        sets, hypotheses extended by joint compatibility, candidate tuples of B per set of A.
+    max_sets
+        Minimal sets of A drawn at most (over all anchors, at least ``sets_per_anchor`` each).
+    joint_set_points
+        At most this many points of B (a seeded random subset of the precise ones) are matched to A's sets.
     """
 
     evaluation: str = "gradual"
@@ -95,7 +125,22 @@ class MatchConfig:
     max_hypotheses: int = 2000
     min_matches: int | None = None
     min_explained: float = 0.5
+    min_explained_prior: float = 0.25
     seed: int = 0
+    association: str = "joint"
+    gravity_aligned: bool = False
+    stop_explained: float = 0.8
+    fit_probability: float = 0.9999
+    ambiguity_ratio: float = 0.8
+    jcbb_max_observations: int = 10
+    jcbb_max_nodes: int = 3000
+    jcbb_groups: int = 3
+    sets_per_round: int = 64
+    max_sets: int = 1200
+    fits_per_round: int = 300
+    extend_per_round: int = 6
+    max_tuples_per_set: int = 400
+    joint_set_points: int = 300
 
     def validate(self) -> MatchConfig:
         """Raise :class:`InputError` naming the bad field."""
@@ -109,6 +154,8 @@ class MatchConfig:
             raise InputError(f"threshold must be a positive number of metres, got {self.eps0_m}", field="--eps0")
         if self.final not in FINALS:
             raise InputError(f"expected one of {FINALS}, got {self.final!r}", field="--final")
+        if self.association not in ASSOCIATIONS:
+            raise InputError(f"expected one of {ASSOCIATIONS}, got {self.association!r}", field="association")
         if not (np.isfinite(self.r0_m) and self.r0_m > 0):
             raise InputError(f"reference range must be positive, got {self.r0_m}", field="r0_m")
         return self

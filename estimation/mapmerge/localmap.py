@@ -101,7 +101,10 @@ class MapPair:
     """Two adjacent local maps, an optional rough prior ``T_a_b`` and, for synthetic data, the truth.
 
     ``true_T_a_b`` (4, 4) maps map B's frame to map A's; ``true_matches``
-    (M, 2) lists index pairs ``(i in A, j in B)`` of the same object point.
+    (M, 2) lists index pairs ``(i in A, j in B)`` of the same object point. ``prior_cov`` (6, 6)
+    is the prior's covariance in gtsam's Pose3 tangent (``T_prior = T_true Exp(xi)``, rotation
+    rad then translation m), None when unknown; ``gravity_aligned`` states that both map frames
+    are levelled (z up), so ``T_a_b`` is a rotation about z and a translation (4 DOF).
     """
 
     map_a: LocalMap
@@ -110,6 +113,8 @@ class MapPair:
     true_T_a_b: FloatArray | None = None
     true_matches: NDArray[np.int64] | None = None
     source: str = ""
+    prior_cov: FloatArray | None = None
+    gravity_aligned: bool = False
 
 
 def is_planar(points: FloatArray, view_points: FloatArray, tol: float = 1e-9) -> bool:

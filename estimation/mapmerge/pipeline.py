@@ -14,6 +14,7 @@ from calgraph.estimation.mapmerge.config import FloatArray, IntArray, MatchConfi
 from calgraph.estimation.mapmerge.fusion import MergedMap, fuse_maps
 from calgraph.estimation.mapmerge.graph import TransformEstimate, estimate_transform
 from calgraph.estimation.mapmerge.hypotheses import _near_prior
+from calgraph.estimation.mapmerge.joint import JointTest, associate, joint_test, prior_covariance_left
 from calgraph.estimation.mapmerge.localmap import LocalMap
 from calgraph.estimation.mapmerge.matching import Matching, match_maps
 from calgraph.estimation.mapmerge.overlap import overlap_masks
@@ -32,6 +33,8 @@ class MergeResult:
     overlap_b: NDArray[np.bool_]
     config: MatchConfig
     timings_s: dict[str, float] = field(default_factory=dict)
+    joint: JointTest | None = None
+    """The acceptance test of the matching (association "joint"; None for "paper")."""
 
     @property
     def T_a_b(self) -> FloatArray:
@@ -56,6 +59,7 @@ def merge_maps(
     cfg: MatchConfig | None = None,
     *,
     prior_T_a_b: ArrayLike | None = None,
+    prior_cov: ArrayLike | None = None,
     robust: str = "huber",
     robust_k: float = 3.0,
 ) -> MergeResult:
@@ -70,6 +74,10 @@ def merge_maps(
         :class:`MatchConfig` (evaluation, threshold, eps0, search, ...).
     prior_T_a_b
         Optional rough prior (4, 4) mapping B's frame to A's (odometry).
+    prior_cov
+        The prior's covariance in gtsam's tangent (Pose3: 6x6, rotation rad then translation m;
+        planar maps: Pose2 3x3, x, y m then theta rad; ``T_prior = T_true Exp(xi)``). Default:
+        the config's prior gates read as 3 sigma (``prior_gate_rot_deg / 3``, ``prior_gate_trans_m / 3``).
     robust, robust_k
         Kernel of the factor graph ("huber", "cauchy", "none") and its threshold (whitened units).
 
@@ -82,6 +90,8 @@ def merge_maps(
     """
     cfg = (cfg or MatchConfig()).validate()
     _check_maps(map_a, map_b)
+    if cfg.association == "joint":
+        return _merge_joint(map_a, map_b, cfg, prior_T_a_b, prior_cov, robust, robust_k)
     planar = bool(map_a.planar and map_b.planar)
     t0 = time.perf_counter()
     matching = match_maps(map_a, map_b, cfg, prior_T_a_b=prior_T_a_b)
@@ -124,3 +134,73 @@ def merge_maps(
     return MergeResult(
         matching, est, merged, in_a, in_b, cfg, {"match": t1 - t0, "solve": t2 - t1, "total": time.perf_counter() - t0}
     )
+
+
+def _prior_cov_left(cfg: MatchConfig, prior: FloatArray, prior_cov: ArrayLike | None, mode: str) -> FloatArray:
+    if prior_cov is not None:
+        C = np.asarray(prior_cov, dtype=float)
+        if C.shape not in ((6, 6), (3, 3)) or not np.all(np.isfinite(C)):
+            raise InputError(
+                f"expected a finite 6x6 (Pose3) or 3x3 (Pose2) covariance, got shape {C.shape}", field="prior_cov"
+            )
+        if np.linalg.eigvalsh((C + C.T) / 2.0)[0] <= 0:
+            raise InputError("the prior's covariance must be positive definite", field="prior_cov")
+        return prior_covariance_left(C, prior, mode)
+    sr, st = np.deg2rad(cfg.prior_gate_rot_deg) / 3.0, cfg.prior_gate_trans_m / 3.0
+    return np.diag({"6dof": [sr] * 3 + [st] * 3, "4dof": [sr] + [st] * 3, "planar": [sr, st, st]}[mode]) ** 2
+
+
+def _merge_joint(
+    map_a: LocalMap,
+    map_b: LocalMap,
+    cfg: MatchConfig,
+    prior_T_a_b: ArrayLike | None,
+    prior_cov: ArrayLike | None,
+    robust: str,
+    robust_k: float,
+) -> MergeResult:
+    planar = bool(map_a.planar and map_b.planar)
+    mode = "planar" if planar else ("4dof" if cfg.gravity_aligned else "6dof")
+    t0 = time.perf_counter()
+    prior = P = None
+    if prior_T_a_b is not None and cfg.use_prior:
+        prior = as_transform(prior_T_a_b, field="prior_T_a_b")
+        P = _prior_cov_left(cfg, prior, prior_cov, mode)
+        ov_a, ov_b = overlap_masks(map_a, map_b, prior)
+        if not (np.any(ov_a) or np.any(ov_b)):
+            sig = np.sqrt(np.linalg.eigvalsh(P)[-1])
+            from calgraph.estimation.mapmerge.localmap import in_view_field
+
+            far = float(map_b.range_m[1])
+            Vb = np.einsum("ij,njk->nik", prior, map_b.view_points)
+            if not np.any(in_view_field(map_a.points, Vb, map_b.fov_deg, map_b.range_m, 3 * sig * (1 + far))):
+                raise DegenerateError("the transform T_a_b", "the maps have no overlapping view field under the prior")
+    jm = associate(map_a, map_b, cfg, mode=mode, prior_T_a_b=prior, prior_cov_left=P)
+    t1 = time.perf_counter()
+    need = cfg.min_matches if cfg.min_matches is not None else (3 if planar else 4)
+    if len(jm.matches) < need:
+        raise DegenerateError(
+            "the transform T_a_b",
+            f"too few common points in the overlapping view field ({len(jm.matches)} found, {need} needed)",
+        )
+    jt = joint_test(map_a, map_b, jm.matches, jm.T_a_b, cfg, mode=mode, prior_T_a_b=prior, prior_cov_left=P)
+    if not jt.accepted:
+        raise DegenerateError("the matching of the two maps", "; ".join(jt.reasons))
+    if jm.runner_up >= cfg.ambiguity_ratio * len(jm.matches):
+        raise DegenerateError(
+            "the matching of the two maps",
+            f"ambiguous: another transform, incompatible with the chosen one, matches {jm.runner_up} points "
+            f"against {len(jm.matches)} (a shifted match along repeated structure?)",
+        )
+    matching = Matching(jt.T_a_b, jm.matches, float(len(jm.matches)), jm.n_hypotheses)
+    est = estimate_transform(map_a, map_b, jm.matches, jt.T_a_b, robust=robust, robust_k=robust_k, planar=planar)
+    t2 = time.perf_counter()
+    merged = fuse_maps(map_a, map_b, est.T_a_b, jm.matches)
+    pts = merged.points.copy()
+    for n, (i, _j) in enumerate(jm.matches):
+        k = int(np.flatnonzero(merged.from_a == i)[0])
+        pts[k] = est.landmarks[n]
+    merged = replace(merged, points=pts)
+    in_a, in_b = overlap_masks(map_a, map_b, est.T_a_b)
+    timings = {"match": t1 - t0, "solve": t2 - t1, "total": time.perf_counter() - t0}
+    return MergeResult(matching, est, merged, in_a, in_b, cfg, timings, jt)

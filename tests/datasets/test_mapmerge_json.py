@@ -73,7 +73,7 @@ def test_not_json_reports_line(tmp_path):
             lambda d: d.__setitem__("stereo", {"baseline_m": 0.3}),
             "stereo",
             "'stereo' does not belong at the top level: it belongs inside each map (maps[0], maps[1]); "
-            "accepted at the top level: maps, prior_T_a_b",
+            "accepted at the top level: maps, prior_T_a_b, gravity_aligned",
         ),
         (lambda d: d.__setitem__("focal_px", 500), "focal_px", "belongs inside each map's stereo object"),
         (lambda d: d["maps"][1].__setitem__("prior_T_a_b", np.eye(4).tolist()), "maps[1].prior_T_a_b", "top level"),

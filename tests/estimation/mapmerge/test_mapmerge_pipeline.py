@@ -68,17 +68,24 @@ def test_shifted_match_along_repeated_structure_is_refused():
     m = mm.match_maps(p.map_a, p.map_b)
     assert pose_error(m.T_a_b, p.true_T_a_b)[0] > np.deg2rad(10)  # the search alone is fooled
     with pytest.raises(DegenerateError, match="ambiguous"):
-        mm.merge_maps(p.map_a, p.map_b)
+        mm.merge_maps(p.map_a, p.map_b, mm.MatchConfig(association="paper"))
+    # the joint association finds the true common points here
+    r = mm.merge_maps(p.map_a, p.map_b)
+    assert mm.is_true_matching(r.matches, p.true_matches)
 
 
 def test_an_estimate_outside_the_prior_gate_is_refused(noisy_scene):
+    # the paper's association keeps its hard gate on the prior (the joint one tests the prior under
+    # both covariances: test_mapmerge_joint.py)
     p = noisy_scene
     free = mm.merge_maps(p.map_a, p.map_b)
     rot, tr = pose_error(free.T_a_b, p.true_T_a_b)
     assert rot > 1e-6 or tr > 1e-6  # a noisy estimate differs from the truth
     # a prior at the truth with a gate tighter than the estimate's error: the search may keep the
     # prior's own hypothesis, but the final estimate falls outside the gate and must not be returned
-    tight = mm.MatchConfig(prior_gate_rot_deg=np.degrees(rot) / 10 + 1e-12, prior_gate_trans_m=tr / 10 + 1e-12)
+    tight = mm.MatchConfig(
+        prior_gate_rot_deg=np.degrees(rot) / 10 + 1e-12, prior_gate_trans_m=tr / 10 + 1e-12, association="paper"
+    )
     with pytest.raises(DegenerateError, match="outside its gate"):
         mm.merge_maps(p.map_a, p.map_b, tight, prior_T_a_b=p.true_T_a_b)
 
