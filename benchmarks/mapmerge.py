@@ -9,7 +9,7 @@ Usage: ``python -m benchmarks.mapmerge [--quick]``; prints markdown tables.
    matching; median and worst over the scenes. Two final-matching rules: the
    paper's (pairs within the threshold) and ours (chi-square gate on the
    covariances after GLS refinement; the threshold only steers the search).
-2. Accuracy: error of T_a_b of the default pipeline against the oracle (the same
+2. Accuracy: error of T_a_b of the paper's pipeline (association="paper") against the oracle (the same
    factor graph, no robust kernel, on the true correspondences with the true
    covariances); also unweighted and scalar-weighted Umeyama on the truth.
 3. Speed: two maps of about 500 points matched and solved (no prior), median
@@ -79,7 +79,7 @@ def accuracy_table(n_scenes: int) -> str:
     for seed in tqdm(range(n_scenes), desc="accuracy", file=sys.stderr):
         p = make_scene(seed, clutter=10, repeated=True)
         try:
-            r = mm.merge_maps(p.map_a, p.map_b)
+            r = mm.merge_maps(p.map_a, p.map_b, mm.MatchConfig(association="paper"))
         except Exception:  # noqa: BLE001 - a failure counts as such
             rows.append((np.nan,) * 8)
             continue
@@ -166,7 +166,7 @@ def speed_table(n_scenes: int, ransac_iterations: int) -> str:
         sizes.append((p.map_a.n_points, p.map_b.n_points, len(p.true_matches)))
         t0 = time.perf_counter()
         try:
-            r = mm.merge_maps(p.map_a, p.map_b)
+            r = mm.merge_maps(p.map_a, p.map_b, mm.MatchConfig(association="paper"))
             ok_ours.append(mm.is_true_matching(r.matches, p.true_matches))
             rec_ours.append(_recall(r.matches, p.true_matches))
             err_ours.append(np.rad2deg(pose_error(r.T_a_b, p.true_T_a_b)[0]))
@@ -271,6 +271,7 @@ def speed500_table(n_scenes: int) -> str:
             scenes.append(sc)
         seed += 1
     res: dict = {}
+    _run(make_merge_scene(1).pair, "joint", True)  # warm up: imports (scipy.stats, gtsam) out of the timing
     for assoc, kind in (("joint", "prior"), ("joint", "none"), ("paper", "prior"), ("paper", "none")):
         out = [_run(sc.pair, assoc, kind == "prior") for sc in tqdm(scenes, desc=f"{assoc}/{kind}", file=sys.stderr)]
         res[(assoc, kind)] = out
@@ -298,6 +299,7 @@ def main() -> None:
         default="all",
         help="which table",
     )
+    ap.add_argument("--with-paper", action="store_true", help="varied scenes: also the paper's association (slow)")
     args = ap.parse_args()
     n = 8 if args.quick else 50
     grid = np.geomspace(0.01, 5.0, 28)
@@ -313,9 +315,9 @@ def main() -> None:
         print("\n### Speed (two maps of about 500 points)\n")
         print(speed_table(ns, 4000 if args.quick else 20000), flush=True)
     if args.part in ("all", "scenes"):
-        n_sc = 12 if args.quick else 100
+        n_sc = 12 if args.quick else 40
         print(f"\n### Varied scenes ({n_sc} scenes of datasets.mapmerge_scenes)\n")
-        print(scenes_table(n_sc, with_paper=True), flush=True)
+        print(scenes_table(n_sc, with_paper=args.with_paper), flush=True)
     if args.part in ("all", "speed500"):
         print("\n### Speed on 500-point maps\n")
         print(speed500_table(2 if args.quick else 3), flush=True)

@@ -343,6 +343,45 @@ class _Best:
     pairs: list[tuple[int, int]] = field(default_factory=list)
 
 
+def _reassign(maps: _Maps, st: JointState, cfg: MatchConfig, prior: tuple[FloatArray, FloatArray] | None) -> JointState:
+    """Redo the one-to-one assignment under the state's final transform (smallest Mahalanobis distance first,
+    each pair gated with its points' and the transform's covariance), until it no longer changes: an early
+    greedy choice between two close candidates is undone once the transform is known well."""
+    d = _dim(maps.mode)
+    gate = _gate(d, cfg.gate_probability)
+    for _ in range(3):
+        if not st.solvable() or st.n < 2:
+            return st
+        T, cov = st.estimate()
+        base = JointState(T, st.mode, np.linalg.inv(cov), np.zeros(len(cov)), 0.0, st.n, True)
+        i, j = _candidates(maps, base, cfg)
+        if len(i) == 0:
+            return st
+        m2 = base.innovations(maps, i, j)
+        ua: set[int] = set()
+        ub: set[int] = set()
+        pairs = []
+        for k in np.argsort(m2, kind="stable"):
+            if m2[k] > gate:
+                break
+            a_, b_ = int(i[k]), int(j[k])
+            if a_ in ua or b_ in ub:
+                continue
+            ua.add(a_)
+            ub.add(b_)
+            pairs.append((a_, b_))
+        if sorted(pairs) == sorted(st.pairs) or len(pairs) < st.n:
+            return st
+        P_ = np.asarray(pairs, dtype=np.int64)
+        nxt = JointState.empty(T, st.mode, prior)
+        nxt.add(maps, P_[:, 0], P_[:, 1])
+        nxt = nxt.relinearised(maps, prior)
+        if nxt.d2() > _gate(nxt.dof, cfg.gate_probability):
+            return st
+        st = nxt
+    return st
+
+
 def jcbb(
     maps: _Maps,
     state: JointState,
@@ -574,7 +613,7 @@ def associate(
     if not good:
         raise DegenerateError("the transform T_a_b", "no hypothesis: no congruent sets of points in the two maps")
     good.sort(key=lambda r: (-r.n, r.d2()))
-    best = good[0]
+    best = _reassign(maps, good[0], cfg, prior)
     T, cov = best.estimate()
     runner = 0
     mine = set(best.pairs)
