@@ -353,7 +353,7 @@ def _reassign(maps: _Maps, st: JointState, cfg: MatchConfig, prior: tuple[FloatA
         if not st.solvable() or st.n < 2:
             return st
         T, cov = st.estimate()
-        base = JointState(T, st.mode, np.linalg.inv(cov), np.zeros(len(cov)), 0.0, st.n, True)
+        base = JointState(T, st.mode, np.asarray(np.linalg.inv(cov), dtype=float), np.zeros(len(cov)), 0.0, st.n, True)
         i, j = _candidates(maps, base, cfg)
         if len(i) == 0:
             return st
