@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from functools import partial
+from functools import lru_cache, partial
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -140,8 +140,11 @@ def scene(name: str, seed: int = 0) -> FlowScene:
 SCENES = ("planes", "spheres")
 
 
-def _cast(sc: FlowScene, origin: FloatArray, dirs: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Nearest hit of unit rays ``dirs`` (N, 3) from ``origin`` (3,): (intensity (N,), range (N,), inf on a miss)."""
+def _cast(sc: FlowScene, origin: FloatArray, dirs: FloatArray, *, shade: bool = True) -> tuple[FloatArray, FloatArray]:
+    """Nearest hit of unit rays ``dirs`` (N, 3) from ``origin`` (3,): (intensity (N,), range (N,), inf on a miss).
+
+    ``shade=False`` skips the texture (the intensity is 0.5 everywhere).
+    """
     best_t = np.full(len(dirs), np.inf)
     best_i = np.full(len(dirs), -1)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -150,19 +153,29 @@ def _cast(sc: FlowScene, origin: FloatArray, dirs: FloatArray) -> tuple[FloatArr
                 n = np.asarray(obj.normal, dtype=float)
                 n = n / np.linalg.norm(n)
                 t = (n @ np.asarray(obj.point, dtype=float) - n @ origin) / (dirs @ n)
-            else:
-                oc = origin - np.asarray(obj.center, dtype=float)
-                b = dirs @ oc
-                disc = b**2 - (oc @ oc - obj.radius**2)
-                sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
-                t_near, t_far = -b - sq, -b + sq
-                t = np.where(t_near > 1e-9, t_near, t_far)
+                t = np.where(np.isfinite(t) & (t > 1e-9), t, np.inf)
+                closer = t < best_t
+                best_t[closer] = t[closer]
+                best_i[closer] = i
+                continue
+            # a sphere: only the rays whose line meets it (discriminant >= 0) can hit it
+            oc = origin - np.asarray(obj.center, dtype=float)
+            b = dirs @ oc
+            disc = b**2 - (oc @ oc - obj.radius**2)
+            idx = np.flatnonzero(disc >= 0)
+            if len(idx) == 0:
+                continue
+            sq = np.sqrt(disc[idx])
+            t_near, t_far = -b[idx] - sq, -b[idx] + sq
+            t = np.where(t_near > 1e-9, t_near, t_far)
             t = np.where(np.isfinite(t) & (t > 1e-9), t, np.inf)
-            closer = t < best_t
-            best_t[closer] = t[closer]
-            best_i[closer] = i
-    X = origin + dirs * np.where(np.isfinite(best_t), best_t, 0.0)[:, None]
+            closer = t < best_t[idx]
+            best_t[idx[closer]] = t[closer]
+            best_i[idx[closer]] = i
     intensity = np.full(len(dirs), 0.5)
+    if not shade:
+        return intensity, best_t
+    X = origin + dirs * np.where(np.isfinite(best_t), best_t, 0.0)[:, None]
     for i in range(len(sc.objects)):
         m = best_i == i
         if m.any():
@@ -175,6 +188,19 @@ def _pinhole_rays(K: FloatArray, cols: FloatArray, rows: FloatArray) -> FloatArr
     pix = np.stack([cols, rows, np.ones_like(cols)], axis=-1)
     d = pix @ np.linalg.inv(K).T
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+@lru_cache(maxsize=16)
+def _pinhole_grid_rays(K_bytes: bytes, h: int, w: int, dc: float, dr: float) -> FloatArray:
+    """Unit rays (H, W, 3), camera frame, through every pixel offset by ``(dc, dr)``; cached (read-only).
+
+    A sequence renders the same sub-pixel rays for every frame; only the camera pose changes.
+    """
+    K = np.frombuffer(K_bytes, dtype=float).reshape(3, 3)
+    cols, rows = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    d = _pinhole_rays(K, cols + dc, rows + dr)
+    d.flags.writeable = False
+    return d
 
 
 def _sphere_rays(theta: FloatArray, phi: FloatArray) -> FloatArray:
@@ -199,11 +225,10 @@ def render(
     h, w = shape
     R, c = T_world_cam[:3, :3], T_world_cam[:3, 3]
     offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
-    cols, rows = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
 
     def rays(dc: float, dr: float) -> FloatArray:
         if K is not None:
-            return _pinhole_rays(K, cols + dc, rows + dr)
+            return _pinhole_grid_rays(np.asarray(K, dtype=float).tobytes(), h, w, dc, dr)
         assert theta_axis is not None and phi_axis is not None
         dth = (theta_axis[-1] - theta_axis[0]) / (w - 1)
         dph = (phi_axis[-1] - phi_axis[0]) / (h - 1)
@@ -216,7 +241,8 @@ def render(
             dirs = rays(float(dc), float(dr)).reshape(-1, 3) @ R.T
             acc += _cast(sc, c, dirs)[0]
     image = (acc / supersample**2).reshape(h, w)
-    _, rng_c = _cast(sc, c, rays(0.0, 0.0).reshape(-1, 3) @ R.T)
+    # the range along the pixel-centre rays needs no texture
+    _, rng_c = _cast(sc, c, rays(0.0, 0.0).reshape(-1, 3) @ R.T, shade=False)
     return image, rng_c.reshape(h, w)
 
 
