@@ -54,12 +54,14 @@ class DemoConfig:
     objects_per_area: int = 3
     objects_shared: int = 5
     object_radius_m: float = 0.3
+    object_spacing_m: float = 1.3  # objects on jittered grids: nodes this far apart ...
+    object_jitter_m: float = 0.15  # ... each object moved up to this far per axis (>= 1.0 m apart)
     views_per_area: int = 6
     detour_steps: int = 40
     image_size: tuple[int, int] = (240, 180)  # (width, height) px
     focal_px: float = 225.0
-    frames_per_view: int = 3
-    step_m: float = 0.008  # sideways camera motion per frame
+    frames_per_view: int = 2
+    step_m: float = 0.016  # sideways camera motion per frame
     image_noise: float = 0.003
     supersample: int = 2
     odom_sigma_xy_m: float = 0.01
@@ -172,26 +174,62 @@ def _camera_view_pose(height_m: float, tilt_rad: float, forward_m: float) -> Flo
     return transform_from_rt(np.column_stack([x_c, y_c, z_c]), [forward_m, 0.0, height_m])
 
 
+def _grid_layout(
+    rng: np.random.Generator, x_span: tuple[float, float], y_span: tuple[float, float], n: int, cfg: DemoConfig
+) -> FloatArray:
+    """``n`` (x, y) object positions on a jittered grid over the rectangle ``x_span`` x ``y_span``.
+
+    Grid nodes ``object_spacing_m`` apart (the grid shifted at random within the rectangle's
+    slack), ``n`` of them drawn without replacement, each moved by up to ``object_jitter_m`` per
+    axis: any two objects are at least ``spacing - 2 * jitter`` apart, whatever the seed.
+    """
+    sp, jit = cfg.object_spacing_m, cfg.object_jitter_m
+    axes = []
+    for lo, hi in (x_span, y_span):
+        k = int(np.floor((hi - lo) / sp + 1e-9)) + 1
+        shift = rng.uniform(0.0, (hi - lo) - (k - 1) * sp)
+        axes.append(lo + shift + sp * np.arange(k))
+    nodes = np.array([(x, y) for x in axes[0] for y in axes[1]])
+    pick = rng.choice(len(nodes), size=n, replace=False)
+    return nodes[np.sort(pick)] + rng.uniform(-jit, jit, size=(n, 2))
+
+
 def _place_objects(rng: np.random.Generator, cfg: DemoConfig, split: float) -> tuple[FloatArray, NDArray[np.int64]]:
-    regions = [((-2.6, -1.0), 0), ((2 * split + 1.0, 2 * split + 2.6), 1), ((split - 0.8, split + 0.8), 2)]
-    counts = [cfg.objects_per_area, cfg.objects_per_area, cfg.objects_shared]
+    """Objects of area A, of area B and of the shared strip, each set on its own jittered grid."""
+    regions = [
+        ((-2.6, -1.0), (0.6, 4.4), 0, cfg.objects_per_area),
+        ((2 * split + 1.0, 2 * split + 2.6), (0.6, 4.4), 1, cfg.objects_per_area),
+        ((split - 0.8, split + 0.8), (1.1, 3.9), 2, cfg.objects_shared),  # where both areas' views look
+    ]
     centres: list[FloatArray] = []
     areas: list[int] = []
-    min_sep = 3.3 * cfg.object_radius_m
-    for ((x0, x1), area), n in zip(regions, counts, strict=True):
-        placed = 0
-        for _ in range(5000):
-            if placed == n:
-                break
-            y0, y1 = (1.1, 3.9) if area == 2 else (0.6, 4.4)  # the shared strip: where both areas' views look
-            p = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
-            if all(np.linalg.norm(p - c[:2]) >= min_sep for c in centres):
-                centres.append(np.array([p[0], p[1], cfg.object_radius_m]))
-                areas.append(area)
-                placed += 1
-        if placed < n:
-            raise InputError(f"could not place {n} objects in area {area}; use fewer objects", field="objects")
+    for xs, ys, area, n in regions:
+        xy = _grid_layout(rng, xs, ys, n, cfg)
+        centres += [np.array([p[0], p[1], cfg.object_radius_m]) for p in xy]
+        areas += [area] * n
     return np.array(centres), np.array(areas, dtype=np.int64)
+
+
+def _check_layout(cfg: DemoConfig, split: float) -> None:
+    """The layout promises what it can always place: enough grid nodes, objects apart (InputError otherwise)."""
+    sp, jit, r = cfg.object_spacing_m, cfg.object_jitter_m, cfg.object_radius_m
+    if not (sp >= 4 * r and 0 <= jit and sp - 2 * jit >= 3 * r):
+        raise InputError(
+            f"object_spacing_m must be >= 4 radii ({4 * r:.2f} m) and spacing - 2 * jitter >= 3 radii "
+            f"({3 * r:.2f} m); got spacing {sp} m, jitter {jit} m",
+            field="object_spacing_m",
+        )
+    for name, (x0, x1), (y0, y1), n in (
+        ("objects_per_area", (-2.6, -1.0), (0.6, 4.4), cfg.objects_per_area),
+        ("objects_shared", (split - 0.8, split + 0.8), (1.1, 3.9), cfg.objects_shared),
+    ):
+        room = (int(np.floor((x1 - x0) / sp + 1e-9)) + 1) * (int(np.floor((y1 - y0) / sp + 1e-9)) + 1)
+        if not 0 <= n <= room:
+            raise InputError(
+                f"{name} must be 0..{room} (grid nodes {sp} m apart in a {x1 - x0:.1f} x {y1 - y0:.1f} m region), "
+                f"got {n}",
+                field=name,
+            )
 
 
 def _walls(split: float) -> list[FloatArray]:
@@ -208,6 +246,7 @@ def make_demo_world(cfg: DemoConfig | None = None) -> DemoWorld:
     cfg = cfg or DemoConfig()
     rng = np.random.default_rng([cfg.seed, 8000])
     split = cfg.split_x_m
+    _check_layout(cfg, split)
     centres, areas = _place_objects(rng, cfg, split)
     floor = Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
     objects: tuple[Plane | Sphere, ...] = (

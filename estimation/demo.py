@@ -34,11 +34,12 @@ from calgraph.estimation.geometry import (
     planar_pose_matrix,
     pose_error,
     relative_planar,
+    umeyama,
 )
 from calgraph.estimation.handeye import HandEyeResult, calibrate
 from calgraph.estimation.handeye.casadi import casadi_handeye
 from calgraph.estimation.mapmerge import LocalMap, MatchConfig, MergeResult, merge_maps
-from calgraph.estimation.posegraph import PoseGraph, PoseGraphSolution, ate, solve_posegraph
+from calgraph.estimation.posegraph import PoseGraph, PoseGraphSolution, ate, marginal_covariances, solve_posegraph
 from calgraph.estimation.state.layout import (
     log_clusters,
     log_handeye,
@@ -51,7 +52,7 @@ from calgraph.estimation.state.layout import (
 from calgraph.estimation.state.store import SharedState
 from calgraph.perception.flow_range import range_from_flow, range_to_points
 from calgraph.perception.mountain import MountainClustering
-from calgraph.perception.pointcloud import fit_sphere, voxel_downsample
+from calgraph.perception.pointcloud import fit_sphere, fit_sphere_multistart, seen_through, voxel_downsample
 from calgraph.planning.estar import plan_moving
 from calgraph.planning.problem import MovingObstacle, MovingProblem, PlanResult, StaticProblem
 from calgraph.planning.verify import moving_path_collisions
@@ -66,6 +67,7 @@ __all__ = [
     "clustering_stage",
     "mapmerge_stage",
     "posegraph_stage",
+    "closure_drift_covariance",
     "planning_stage",
     "run_demo",
     "map_in_world",
@@ -82,12 +84,16 @@ MAP_RANGE_M = (0.3, 4.5)
 
 @dataclass
 class StageReport:
-    """One row of the demo's summary: what the stage found and its error against the simulated truth."""
+    """One row of the demo's summary: what the stage found and its error against the simulated truth.
+
+    ``metrics``: numbers (floats), and for clustering also ``objects``, one dict per found centre
+    (its area, ``center_m`` in the area's map frame, the nearest true object and ``error_m``).
+    """
 
     stage: str
     key_result: str
     error: str
-    metrics: dict[str, float]
+    metrics: dict[str, Any]
     time_s: float
 
 
@@ -97,7 +103,9 @@ class AreaMap:
 
     ``T_map_cam`` (V, 4, 4) the reference camera of each view (estimated: odometry and the
     calibrated X); ``points`` (N, 3) and ``point_view`` (N,) the object points (above the floor);
-    ``T_world_map_true`` (4, 4) the true pose of the map frame (for evaluation only).
+    ``T_world_map_true`` (4, 4) the true pose of the map frame (for evaluation only); after
+    clustering, ``local_map`` its object centres and ``center_truth`` (M,) the index of the true
+    object nearest each centre (for evaluation only).
     """
 
     name: str
@@ -109,6 +117,7 @@ class AreaMap:
     range_rel_errors: FloatArray
     valid_fractions: list[float]
     local_map: LocalMap | None = None
+    center_truth: NDArray[np.int64] | None = None
 
 
 @dataclass
@@ -261,12 +270,15 @@ def clustering_stage(
     *,
     min_points: int = 100,
     max_misfit_m: float = 0.08,
+    max_see_through: float = 0.15,
 ) -> StageReport:
     """Mountain method (seeding FCM) on each area's object points: the object centres become its map."""
     t0 = time.perf_counter()
     errors = []
     found = []
+    objects: list[dict[str, Any]] = []
     fov = world.fov_deg()
+    r = world.object_radius_m
     for a in areas:
         # one point per 5 cm voxel, so near and far objects weigh alike; then the mountain method
         vox_pts, vox_of_point = voxel_downsample(a.points, 0.05)
@@ -284,28 +296,45 @@ def clustering_stage(
         labels = c.predict(plane)
         counts = np.bincount(labels, minlength=len(c.cluster_centers_))
         keep = np.flatnonzero(counts >= 30)
-        point_label = labels[vox_of_point]
+        # Each mountain peak (in order of height) seeds a multi-start sphere fit on the voxel points
+        # not yet explained by an earlier sphere: the start whose sphere explains the most points wins,
+        # so two touching objects under one peak give one of them (the other is tried next, on the
+        # points left). Then the centre is refitted on the raw points of that sphere's surface.
+        free = np.ones(len(vox_pts), dtype=bool)
         centre_list: list[FloatArray] = []
         view_list: list[int] = []
         for j in keep:
-            sel = (point_label == j) & (
-                np.linalg.norm(a.points[:, :2] - c.cluster_centers_[j], axis=1) < 2 * world.object_radius_m
-            )
-            if sel.sum() < min_points:  # a few stray range outliers, not an object
-                continue
-            # the objects are spheres of known radius: fit the centre to the visible surface
-            start = np.r_[c.cluster_centers_[j], np.median(a.points[sel, 2])]
-            centre = fit_sphere(a.points[sel], world.object_radius_m, center0=start, loss_scale_m=0.05)
-            # two spheres of radius r cannot be closer than 2r: a second centre that close is the same
-            # object split in two (centres come in order of mountain height, so the stronger one stays)
-            if any(np.linalg.norm(centre - q) < 2 * world.object_radius_m for q in centre_list):
-                continue
-            # a cluster that is not a sphere of that radius (floor noise, range outliers) fits badly
-            misfit = float(np.median(np.abs(np.linalg.norm(a.points[sel] - centre, axis=1) - world.object_radius_m)))
-            if misfit > max_misfit_m:
-                continue
-            centre_list.append(centre)
-            view_list.append(int(np.bincount(a.point_view[sel]).argmax()))
+            for _ in range(2):  # a peak can hide two touching objects
+                near = free & (np.linalg.norm(vox_pts[:, :2] - c.cluster_centers_[j], axis=1) < 2 * r)
+                if near.sum() < 10:
+                    break
+                start = np.r_[c.cluster_centers_[j], np.median(vox_pts[near, 2])]
+                fit = fit_sphere_multistart(vox_pts[free], r, start, inlier_m=0.05, loss_scale_m=0.05)
+                if fit is None:
+                    break
+                on_vox = np.flatnonzero(free)[fit.inliers]
+                sel = np.isin(vox_of_point, on_vox)
+                if sel.sum() < min_points:  # a few stray range outliers, not an object
+                    break
+                centre = fit_sphere(a.points[sel], r, center0=fit.center, loss_scale_m=0.05)
+                # the points this sphere explains (its surface and anything inside) are taken
+                free &= np.linalg.norm(vox_pts - centre, axis=1) > r + 0.05
+                # two spheres of radius r cannot be closer than 2r: a second centre that close is the
+                # same object split in two (centres come in order of mountain height, so the first stays)
+                if any(np.linalg.norm(centre - q) < 2 * r for q in centre_list):
+                    continue
+                # a cluster that is not a sphere of that radius (floor noise, range outliers) fits badly
+                misfit = float(np.median(np.abs(np.linalg.norm(a.points[sel] - centre, axis=1) - r)))
+                if misfit > max_misfit_m:
+                    continue
+                # a sphere that the cameras see through is not there (a fit to stray points between
+                # two objects): the rays of the points behind it would have ended on its surface.
+                # Tested with a sphere of 0.8 r, so that a centre a few cm off still passes.
+                through = seen_through(a.points, a.T_map_cam[a.point_view, :3, 3], centre, 0.8 * r).sum()
+                if through > max_see_through * sel.sum():
+                    continue
+                centre_list.append(centre)
+                view_list.append(int(np.bincount(a.point_view[sel]).argmax()))
         centres = np.array(centre_list).reshape(-1, 3)
         views = np.array(view_list, dtype=np.int64)
         log_clusters(state, plane, c, prefix=f"perception/cluster/{a.name}", centers=centres[:, :2])
@@ -326,13 +355,38 @@ def clustering_stage(
             invert_transform(a.T_world_map_true) @ np.c_[world.objects_center_m, np.ones(len(world.objects_center_m))].T
         ).T[:, :3]
         d = np.linalg.norm(centres[:, None, :] - true_in_map[None, :, :], axis=2)
-        errors.append(d.min(axis=1))
+        nearest = d.argmin(axis=1)
+        e = d[np.arange(len(centres)), nearest]
+        a.center_truth = nearest.astype(np.int64)
+        errors.append(e)
         found.append(len(centres))
+        objects += [
+            {
+                "area": a.name,
+                "center_m": [float(v) for v in centres[i]],
+                "true_object": int(nearest[i]),
+                "error_m": float(e[i]),
+            }
+            for i in range(len(centres))
+        ]
+        # the centre error of every object, in the recording: each centre labelled with its error
+        state.set_time(step=0)
+        state.points(
+            f"perception/cluster/{a.name}/objects",
+            centres,
+            radii_m=r,
+            labels=[f"c{i}: {100 * e[i]:.1f} cm from object {nearest[i]}" for i in range(len(centres))],
+        )
+        for i in range(len(centres)):
+            state.scalar(f"perception/cluster/{a.name}/center_error_m/c{i}", float(e[i]))
     err = np.concatenate(errors)
-    metrics = {
+    metrics: dict[str, Any] = {
         "centers": float(sum(found)),
         "median_center_err_m": float(np.median(err)),
         "max_center_err_m": float(err.max()),
+        # centres farther than one radius from every true object: not an object (a fit to stray points)
+        "spurious_centers": float((err > r).sum()),
+        "objects": objects,
     }
     report = StageReport(
         "clustering",
@@ -369,16 +423,24 @@ def mapmerge_stage(world: DemoWorld, areas: list[AreaMap], state: SharedState) -
     # gate the hypotheses at 3 sigma of the heading odometry accumulates up to B's first view
     n_steps = int(world.views_b[0])
     gate_rot_deg = float(np.degrees(3.0 * world.odom_sigma[2] * np.sqrt(n_steps)))
+    # the fixed match threshold: half the least distance between two objects of the world, so a centre
+    # (good to a few cm) falls within it of one object only, however far the prior put it
+    c = world.config
+    eps0 = 0.5 * (c.object_spacing_m - 2 * c.object_jitter_m)
     cfg = MatchConfig(
-        threshold="fixed", eps0_m=0.35, prior_gate_rot_deg=gate_rot_deg, prior_gate_trans_m=0.6, min_matches=3
+        threshold="fixed", eps0_m=eps0, prior_gate_rot_deg=gate_rot_deg, prior_gate_trans_m=0.6, min_matches=3
     )
     result = merge_maps(a.local_map, b.local_map, cfg, prior_T_a_b=prior)
     log_mapmerge(state, a.local_map, b.local_map, result, prefix="mapmerge")
     T_true = invert_transform(a.T_world_map_true) @ b.T_world_map_true
     rot, trans = pose_error(result.T_a_b, T_true)
     prot, ptrans = pose_error(prior, T_true)
+    # a match is wrong when its two centres are nearest to different true objects
+    ta, tb = a.center_truth, b.center_truth
+    wrong = sum(int(ta[i] != tb[j]) for i, j in result.matches) if ta is not None and tb is not None else -1
     metrics = {
         "matches": float(len(result.matches)),
+        "wrong_matches": float(wrong),
         "rot_err_deg": float(np.degrees(rot)),
         "trans_err_m": trans,
         "sigma_rot_deg": result.estimate.sigma_rot_deg,
@@ -400,8 +462,90 @@ def mapmerge_stage(world: DemoWorld, areas: list[AreaMap], state: SharedState) -
 # --------------------------------------------------------------------------- 5. pose graph
 
 
-def posegraph_stage(world: DemoWorld, merge: MergeResult, state: SharedState) -> tuple[PoseGraphSolution, StageReport]:
-    """The base's odometry plus the loop closure from map integration, optimised in 2-D."""
+def _planar_log(T_ref: FloatArray, T: FloatArray) -> FloatArray:
+    """(3,) ``(x, y, theta)`` tangent of ``T_ref^-1 T`` (both (4, 4) planar), gtsam's Pose2 order, first order."""
+    a, b = planar_pose_from_matrix(T_ref), planar_pose_from_matrix(T)
+    return relative_planar(a, b)
+
+
+def _chain_perturbations(
+    world: DemoWorld, origin: int, views: NDArray[np.int64], n_samples: int, rng: np.random.Generator
+) -> FloatArray:
+    """(S, V, 3, 3) planar maps ``E = T_map_view' T_map_view^-1`` of odometry noise along the chain from
+    base pose ``origin`` to each view: how a point seen from a view moves in the map frame when the
+    odometry increments since the map's origin are off by their 1-sigma noise (sampled)."""
+    last = int(views.max())
+    incs = world.base_odom[origin:last]
+    noise = rng.normal(0.0, 1.0, (n_samples, len(incs), 3)) * world.odom_sigma
+    out = np.empty((n_samples, len(views), 3, 3))
+    nominal = [np.zeros(3)]
+    for d in incs:
+        nominal.append(compose_planar(nominal[-1], d))
+    for s in range(n_samples):
+        pose = np.zeros(3)
+        chain = [pose]
+        for d, e in zip(incs, noise[s], strict=True):
+            pose = compose_planar(pose, d + e)
+            chain.append(pose)
+        for v, k in enumerate(views):
+            Tn = planar_pose_matrix(nominal[int(k) - origin])[np.ix_([0, 1, 3], [0, 1, 3])]
+            Tp = planar_pose_matrix(chain[int(k) - origin])[np.ix_([0, 1, 3], [0, 1, 3])]
+            out[s, v] = Tp @ np.linalg.inv(Tn)
+    return out
+
+
+def closure_drift_covariance(
+    world: DemoWorld, areas: list[AreaMap], merge: MergeResult, *, n_samples: int = 300, seed: int = 0
+) -> FloatArray:
+    """(3, 3) covariance of ``T_a_b`` (Pose2 tangent ``x, y, theta``) from the odometry drift *within* each area.
+
+    Each map's object centres were placed from its views' odometry poses, which drift from the map's
+    origin step by step. Monte Carlo: sample the odometry noise of both areas' chains, move every matched
+    centre with the perturbation of the view it was seen from, refit ``T_a_b`` to the moved pairs
+    (Umeyama, planar) and take the spread of the refits about the unperturbed fit. Map integration's own
+    covariance (from the point noise) does not hold this; the loop closure adds both.
+    """
+    a, b = areas
+    assert a.local_map is not None and b.local_map is not None
+    M = merge.matches
+    if len(M) < 2:
+        return np.zeros((3, 3))
+    rng = np.random.default_rng([seed, 8200])
+    pa = a.local_map.points[M[:, 0], :2]
+    pb = b.local_map.points[M[:, 1], :2]
+    va = a.local_map.point_view[M[:, 0]]
+    vb = b.local_map.point_view[M[:, 1]]
+    Ea = _chain_perturbations(world, 0, np.asarray(world.views_a), n_samples, rng)
+    Eb = _chain_perturbations(world, int(world.views_b[0]), np.asarray(world.views_b), n_samples, rng)
+    T0 = umeyama(np.c_[pa, np.zeros(len(pa))], np.c_[pb, np.zeros(len(pb))]).T_a_b
+    xi = np.empty((n_samples, 3))
+    for s in range(n_samples):
+        qa = np.einsum("nij,nj->ni", Ea[s, va], np.c_[pa, np.ones(len(pa))])[:, :2]
+        qb = np.einsum("nij,nj->ni", Eb[s, vb], np.c_[pb, np.ones(len(pb))])[:, :2]
+        T = umeyama(np.c_[qa, np.zeros(len(qa))], np.c_[qb, np.zeros(len(qb))]).T_a_b
+        xi[s] = _planar_log(T0, T)
+    return np.cov(xi.T)
+
+
+def _closure_covariance(merge: MergeResult) -> FloatArray:
+    """Map integration's covariance of ``T_a_b`` as Pose2 ``(x, y, theta)``."""
+    C = merge.estimate.covariance
+    if C.shape == (6, 6):  # Pose3 tangent (rx, ry, rz, tx, ty, tz) -> planar (x, y, yaw)
+        idx = [3, 4, 2]
+        C = C[np.ix_(idx, idx)]
+    return np.asarray(C, dtype=float)
+
+
+def posegraph_stage(
+    world: DemoWorld, merge: MergeResult, state: SharedState, areas: list[AreaMap] | None = None
+) -> tuple[PoseGraphSolution, StageReport]:
+    """The base's odometry plus the loop closure from map integration, optimised in 2-D.
+
+    The closure's covariance is map integration's plus the drift of the views within each area
+    (:func:`closure_drift_covariance`, when ``areas`` are given). Reported against the truth: ATE
+    before and after, the closure's NEES under both covariances, and the predicted 1-sigma of the
+    optimised trajectory's ATE (from the pose marginals).
+    """
     t0 = time.perf_counter()
     odom = odometry_poses(world)
     g = PoseGraph(dim=2)
@@ -413,10 +557,9 @@ def posegraph_stage(world: DemoWorld, merge: MergeResult, state: SharedState) ->
     # Loop closure: pose of B's map frame (base pose at B's first view) in A's frame (= world).
     b0 = int(world.views_b[0])
     meas = planar_pose_from_matrix(merge.T_a_b)
-    C = merge.estimate.covariance
-    if C.shape == (6, 6):  # Pose3 tangent (rx, ry, rz, tx, ty, tz) -> planar (x, y, yaw)
-        idx = [3, 4, 2]
-        C = C[np.ix_(idx, idx)]
+    C_merge = _closure_covariance(merge)
+    C_drift = closure_drift_covariance(world, areas, merge, seed=world.config.seed) if areas else np.zeros((3, 3))
+    C = C_merge + C_drift
     g.add_edge(0, b0, meas, np.linalg.inv(C))
     sol = solve_posegraph(g, init="file")
     log_posegraph(state, g, g.poses, sol, prefix="posegraph")
@@ -424,11 +567,31 @@ def posegraph_stage(world: DemoWorld, merge: MergeResult, state: SharedState) ->
     est = np.array([planar_pose_matrix(p) for p in optimised_poses(sol, len(odom))])
     before = ate(np.array([planar_pose_matrix(p) for p in odom]), truth, align="none")
     after = ate(est, truth, align="none")
-    metrics = {"ate_before_m": before.rmse, "ate_after_m": after.rmse, "final_cost": sol.final_cost}
+    # NEES of the closure against the true relative pose of the two map frames
+    T_true = planar_pose_matrix(relative_planar(world.base_true[0], world.base_true[b0]))
+    e = _planar_log(merge.T_a_b, T_true)
+    nees = float(e @ np.linalg.solve(C, e))
+    nees_merge = float(e @ np.linalg.solve(C_merge, e))
+    # the optimised trajectory's predicted ATE: RMS over poses of the marginal position 1-sigma
+    assert sol.problem is not None
+    marg = marginal_covariances(sol.problem.graph, sol.values, list(range(len(odom))))
+    sigma_ate = float(np.sqrt(np.mean([np.trace(marg[k][:2, :2]) for k in range(len(odom))])))
+    metrics = {
+        "ate_before_m": before.rmse,
+        "ate_after_m": after.rmse,
+        "ate_sigma_m": sigma_ate,
+        "ate_worse_m": after.rmse - before.rmse,
+        "closure_nees": nees,
+        "closure_nees_merge_cov": nees_merge,
+        "closure_sigma_trans_m": float(np.sqrt(np.linalg.eigvalsh(C[:2, :2]).max())),
+        "closure_sigma_rot_deg": float(np.degrees(np.sqrt(C[2, 2]))),
+        "final_cost": sol.final_cost,
+    }
     report = StageReport(
         "pose graph",
-        f"{len(odom)} poses, {len(g.edges)} edges (1 loop closure from the merged map)",
-        f"ATE {100 * after.rmse:.1f} cm (odometry alone {100 * before.rmse:.1f} cm)",
+        f"{len(odom)} poses, {len(g.edges)} edges (1 loop closure from the merged map, NEES {nees:.1f})",
+        f"ATE {100 * after.rmse:.1f} cm (odometry alone {100 * before.rmse:.1f} cm; predicted 1-sigma "
+        f"{100 * sigma_ate:.1f} cm)",
         metrics,
         time.perf_counter() - t0,
     )
@@ -516,6 +679,17 @@ def run_demo(
     ``progress(iterable, *, total, desc)`` wraps the loops over the view points of each area (e.g. in a
     progress bar; :class:`~calgraph.estimation.jobs.RunContext`'s ``progress`` fits).
     """
+    from threadpoolctl import threadpool_limits
+
+    # The demo's matrices are small (N x 3 by 3 x k): BLAS threads only add their synchronisation,
+    # which on a loaded machine costs several times the product itself (measured in docs/benchmarks.md).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_demo(config, state, progress)
+
+
+def _run_demo(
+    config: DemoConfig | None, state: SharedState | None, progress: Callable[..., Iterable[Any]]
+) -> DemoResult:
     state = state or SharedState()
     world = make_demo_world(config)
     reports = []
@@ -526,7 +700,7 @@ def run_demo(
     reports.append(clustering_stage(world, areas, state))
     merge, r = mapmerge_stage(world, areas, state)
     reports.append(r)
-    pg, r = posegraph_stage(world, merge, state)
+    pg, r = posegraph_stage(world, merge, state, areas)
     reports.append(r)
     vstar, estar, r = planning_stage(world, merge, pg, state)
     reports.append(r)

@@ -5,9 +5,15 @@
 - :func:`fit_sphere`: the centre of a sphere of known radius from points on its visible surface,
   by robust nonlinear least squares (the centroid of a visible cap lies about r/2 in front of
   the centre, towards the camera; the fit removes that bias).
+- :func:`fit_sphere_multistart`: the same fit started from several offsets around a rough
+  centre (a clustering peak), each refitted on its own inliers; the start whose sphere explains
+  the most points wins. Two touching spheres under one peak give a fit on one of them, not a
+  centre in between.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -15,7 +21,7 @@ from scipy.optimize import least_squares
 
 from calgraph.estimation.errors import DegenerateError, InputError
 
-__all__ = ["voxel_downsample", "fit_sphere"]
+__all__ = ["voxel_downsample", "fit_sphere", "fit_sphere_multistart", "SphereFit", "seen_through"]
 
 FloatArray = NDArray[np.float64]
 
@@ -80,3 +86,97 @@ def fit_sphere(
 
     sol = least_squares(residual, c0, jac=jac, loss="soft_l1", f_scale=loss_scale_m, xtol=1e-12, ftol=1e-12)
     return np.asarray(sol.x, dtype=float)
+
+
+@dataclass(frozen=True)
+class SphereFit:
+    """One sphere of known radius fitted to part of a cloud.
+
+    ``center`` (3,) metres; ``inliers`` (N,) the points within ``inlier_m`` of its surface;
+    ``misfit_m`` the median distance of the inliers to the surface; ``start`` (3,) the start that won.
+    """
+
+    center: FloatArray
+    inliers: NDArray[np.bool_]
+    misfit_m: float
+    start: FloatArray
+
+    @property
+    def n_inliers(self) -> int:
+        """How many points the sphere explains."""
+        return int(self.inliers.sum())
+
+
+def _surface_distance(P: FloatArray, c: FloatArray, radius_m: float) -> FloatArray:
+    return np.abs(np.linalg.norm(P - c, axis=1) - radius_m)
+
+
+def fit_sphere_multistart(
+    points: ArrayLike,
+    radius_m: float,
+    center0: ArrayLike,
+    *,
+    offsets_m: ArrayLike | None = None,
+    support_m: float | None = None,
+    inlier_m: float = 0.05,
+    loss_scale_m: float = 0.05,
+) -> SphereFit | None:
+    """The sphere of known radius near ``center0`` (3,) that explains most of ``points`` (N, 3).
+
+    Starts: ``center0`` and ``center0 + offsets_m[k]`` (default: 8 offsets of length ``radius_m``
+    in the x-y plane, for objects on a floor with z up). From each start: a robust fit
+    (:func:`fit_sphere`) to the points within ``support_m`` (default ``2 * radius_m``) of the
+    start, then a refit on that sphere's own inliers (points within ``inlier_m`` of its surface)
+    and their recount. The start whose final sphere has the most inliers wins (ties: the smaller
+    median misfit). None if no start has 4 or more points to fit.
+    """
+    P = _points(points, "points")
+    if not (np.isfinite(radius_m) and radius_m > 0):
+        raise InputError(f"radius must be > 0, got {radius_m}", field="radius_m")
+    c0 = np.asarray(center0, dtype=float).reshape(3)
+    if offsets_m is None:
+        a = np.arange(8) * (2 * np.pi / 8)
+        offs = np.r_[np.zeros((1, 3)), radius_m * np.c_[np.cos(a), np.sin(a), np.zeros(8)]]
+    else:
+        offs = np.r_[np.zeros((1, 3)), np.asarray(offsets_m, dtype=float).reshape(-1, 3)]
+    support = 2.0 * radius_m if support_m is None else float(support_m)
+    best: SphereFit | None = None
+    for s in c0 + offs:
+        near = np.linalg.norm(P - s, axis=1) < support
+        if near.sum() < 4:
+            continue
+        c = fit_sphere(P[near], radius_m, center0=s, loss_scale_m=loss_scale_m)
+        inl = _surface_distance(P, c, radius_m) < inlier_m
+        if inl.sum() >= 4:  # refit on its own inliers
+            c = fit_sphere(P[inl], radius_m, center0=c, loss_scale_m=loss_scale_m)
+            inl = _surface_distance(P, c, radius_m) < inlier_m
+        if not inl.any():
+            continue
+        misfit = float(np.median(_surface_distance(P[inl], c, radius_m)))
+        fit = SphereFit(c, inl, misfit, s)
+        if best is None or (fit.n_inliers, -fit.misfit_m) > (best.n_inliers, -best.misfit_m):
+            best = fit
+    return best
+
+
+def seen_through(
+    points: ArrayLike, origins: ArrayLike, center: ArrayLike, radius_m: float, *, margin_m: float = 0.05
+) -> NDArray[np.bool_]:
+    """(N,) which ``points`` (N, 3) were seen *through* the sphere (``center`` (3,), ``radius_m``).
+
+    ``origins`` (N, 3) (or (3,)) the camera centre each point was measured from. A point is seen
+    through the sphere when its ray from the camera enters the sphere more than ``margin_m`` before
+    reaching the point: a solid sphere there would have hidden it (a free-space test: a sphere that
+    the cameras see through is not there).
+    """
+    P = _points(points, "points")
+    O = np.broadcast_to(np.asarray(origins, dtype=float), P.shape)
+    c = np.asarray(center, dtype=float).reshape(3)
+    dv = P - O
+    L = np.linalg.norm(dv, axis=1)
+    d = dv / np.maximum(L, 1e-12)[:, None]
+    oc = O - c
+    b = np.einsum("ij,ij->i", d, oc)
+    disc = b**2 - (np.einsum("ij,ij->i", oc, oc) - radius_m**2)
+    t_in = -b - np.sqrt(np.maximum(disc, 0.0))
+    return (disc > 0) & (t_in > 0) & (t_in < L - margin_m)

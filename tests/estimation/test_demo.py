@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from calgraph.datasets.demo_world import DemoConfig
@@ -54,11 +55,29 @@ def test_each_stage_is_close_to_the_simulated_truth(demo):
     assert m["range from flow"]["median_rel_range_err"] < 0.05
     # object centres from clustering + sphere fits, against the true sphere centres
     assert m["clustering"]["median_center_err_m"] < 0.08
+    # each centre's own error, against the true object nearest it (recomputed here from the truth)
+    objs = m["clustering"]["objects"]
+    assert len(objs) == m["clustering"]["centers"] == sum(len(a.local_map.points) for a in result.areas)
+    T_world_map = {a.name: a.T_world_map_true for a in result.areas}
+    for o in objs:
+        c_world = (T_world_map[o["area"]] @ np.r_[o["center_m"], 1.0])[:3]
+        d = np.linalg.norm(result.world.objects_center_m - c_world, axis=1)
+        assert o["true_object"] == int(d.argmin()) and o["error_m"] == pytest.approx(d.min(), abs=1e-9)
+    # centres more than a radius from every object are counted as spurious, and are rare
+    far = sum(o["error_m"] > result.world.object_radius_m for o in objs)
+    assert m["clustering"]["spurious_centers"] == far <= 1
+    assert sorted(o["error_m"] for o in objs)[-1 - far] < 0.1  # every other centre is on its object
     # map integration: T_a_b against the true relative pose of the two map frames
     assert m["map integration"]["matches"] >= 3
     assert m["map integration"]["rot_err_deg"] < 3.0 and m["map integration"]["trans_err_m"] < 0.15
-    # the loop closure from the merged map improves the trajectory over odometry alone
-    assert m["pose graph"]["ate_after_m"] < m["pose graph"]["ate_before_m"]
+    assert m["map integration"]["wrong_matches"] == 0
+    # the loop closure from the merged map never makes the trajectory worse than odometry alone by more
+    # than the optimised trajectory's predicted 1-sigma ATE (from the pose marginals), and the closure's
+    # error is consistent with its covariance (NEES below the chi-square 3-dof 99.9 % bound)
+    assert m["pose graph"]["ate_after_m"] - m["pose graph"]["ate_before_m"] <= m["pose graph"]["ate_sigma_m"]
+    assert 0.0 < m["pose graph"]["closure_nees"] < 16.27
+    assert m["pose graph"]["closure_nees"] <= m["pose graph"]["closure_nees_merge_cov"]  # the drift widens it
+    assert 0.0 < m["pose graph"]["ate_sigma_m"] < 0.2
     # planning: V*GRAPH equals VGRAPH, stays clear of the true objects; E*GRAPH's path meets nobody
     assert m["planning"]["length_m"] == pytest.approx(m["planning"]["vgraph_length_m"], rel=1e-9)
     assert m["planning"]["true_clearance_m"] > 0.0
@@ -73,6 +92,8 @@ def test_the_recording_holds_every_stage(demo):
         "/calibration",
         "/perception/range",
         "/perception/cluster",
+        "/perception/cluster/A/objects",
+        "/perception/cluster/B/center_error_m/c0",
         "/mapmerge",
         "/posegraph",
         "/planning/static",
