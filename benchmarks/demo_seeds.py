@@ -1,6 +1,7 @@
 """The end-to-end demo over many seeds: each stage's error against the simulated truth, and a summary.
 
-Run: python -m benchmarks.demo_seeds [--seeds 8] [--first 0] [--small] [--summary-only]
+Run: python -m benchmarks.demo_seeds [--seeds 8] [--first 0] [--small] [--summary-only] [--records FILE]
+     python -m benchmarks.demo_seeds --from-records FILE [FILE ...]   (the summary of shards run apart)
 
 Prints one markdown row per seed (a failed run prints its exit code and error), then a summary:
 runs that failed (the exit code ``calgraph demo`` would give), merges with a wrong pair (a pair of
@@ -12,6 +13,7 @@ Progress on stderr.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from dataclasses import replace
@@ -50,7 +52,17 @@ def main() -> None:
     ap.add_argument("--first", type=int, default=0, help="the first seed")
     ap.add_argument("--small", action="store_true", help="the reduced world of `calgraph demo --small`")
     ap.add_argument("--summary-only", action="store_true", help="print only the failed rows and the summary")
+    ap.add_argument("--records", help="also write one JSON line per seed (its metrics, or its failure) here")
+    ap.add_argument("--from-records", nargs="+", help="print the summary of these record files and stop")
     args = ap.parse_args()
+    if args.from_records:
+        recs = [json.loads(line) for f in args.from_records for line in open(f) if line.strip()]
+        ok = [r for r in recs if "metrics" in r]
+        bad = [f"| {r['seed']} | failed (exit {r['exit']}): {r['error']} |" for r in recs if "metrics" not in r]
+        print("\n".join(bad))
+        print(summary([r["metrics"] for r in ok], bad, len(recs), [r["time_s"] for r in ok], small=recs[0]["small"]))
+        return
+    out = open(args.records, "w") if args.records else None
     if not args.summary_only:
         print("| seed | " + " | ".join(c[2] for c in COLS) + " | time (s) |")
         print("| --- " * (len(COLS) + 2) + "|", flush=True)
@@ -66,10 +78,17 @@ def main() -> None:
         except CalgraphError as exc:
             failed.append(f"| {seed} | failed (exit {exc.exit_code}): {exc} |")
             print(failed[-1], flush=True)
+            if out:
+                rec = {"seed": seed, "small": args.small, "exit": exc.exit_code, "error": str(exc)}
+                out.write(json.dumps(rec) + "\n")
+                out.flush()
             continue
         times.append(time.perf_counter() - t0)
-        m = {r.stage: r.metrics for r in res.reports}
+        m = {r.stage: {k: v for k, v in r.metrics.items() if k != "objects"} for r in res.reports}
         rows.append(m)
+        if out:
+            out.write(json.dumps({"seed": seed, "small": args.small, "metrics": m, "time_s": times[-1]}) + "\n")
+            out.flush()
         if not args.summary_only:
             cells = [f"{m[s][k]:.3g}" for s, k, _ in COLS]
             print(f"| {seed} | " + " | ".join(cells) + f" | {times[-1]:.1f} |", flush=True)
