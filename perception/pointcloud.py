@@ -140,23 +140,59 @@ def fit_sphere_multistart(
     else:
         offs = np.r_[np.zeros((1, 3)), np.asarray(offsets_m, dtype=float).reshape(-1, 3)]
     support = 2.0 * radius_m if support_m is None else float(support_m)
-    best: SphereFit | None = None
-    for s in c0 + offs:
-        near = np.linalg.norm(P - s, axis=1) < support
-        if near.sum() < 4:
-            continue
-        c = fit_sphere(P[near], radius_m, center0=s, loss_scale_m=loss_scale_m)
-        inl = _surface_distance(P, c, radius_m) < inlier_m
-        if inl.sum() >= 4:  # refit on its own inliers
-            c = fit_sphere(P[inl], radius_m, center0=c, loss_scale_m=loss_scale_m)
-            inl = _surface_distance(P, c, radius_m) < inlier_m
-        if not inl.any():
-            continue
-        misfit = float(np.median(_surface_distance(P[inl], c, radius_m)))
-        fit = SphereFit(c, inl, misfit, s)
-        if best is None or (fit.n_inliers, -fit.misfit_m) > (best.n_inliers, -best.misfit_m):
-            best = fit
-    return best
+    starts = c0 + offs
+    # only points near some start can support or be inliers of a sphere fitted from it
+    reach = float(np.linalg.norm(offs, axis=1).max()) + support + radius_m + inlier_m
+    idx = np.flatnonzero(np.linalg.norm(P - c0, axis=1) < reach)
+    Q = P[idx]
+    W = np.linalg.norm(Q[None, :, :] - starts[:, None, :], axis=2) < support  # (S, n) each start's support
+    ok = W.sum(axis=1) >= 4
+    if not ok.any():
+        return None
+    starts, W = starts[ok], W[ok]
+    C = _irls_spheres(Q, radius_m, starts, W, loss_scale_m)
+    inl = np.abs(np.linalg.norm(Q[None] - C[:, None], axis=2) - radius_m) < inlier_m
+    refit = inl.sum(axis=1) >= 4  # refit on its own inliers
+    if refit.any():
+        C[refit] = _irls_spheres(Q, radius_m, C[refit], inl[refit], loss_scale_m)
+        inl = np.abs(np.linalg.norm(Q[None] - C[:, None], axis=2) - radius_m) < inlier_m
+    counts = inl.sum(axis=1)
+    if counts.max() == 0:
+        return None
+    misfits = np.array(
+        [np.median(_surface_distance(Q[inl[k]], C[k], radius_m)) if counts[k] else np.inf for k in range(len(C))]
+    )
+    k = int(np.lexsort((misfits, -counts))[0])  # most inliers, then the smallest misfit
+    inliers = _surface_distance(P, C[k], radius_m) < inlier_m
+    return SphereFit(C[k], inliers, float(misfits[k]), starts[k])
+
+
+def _irls_spheres(
+    P: FloatArray, radius_m: float, starts: FloatArray, W: NDArray[np.bool_], scale_m: float, iters: int = 20
+) -> FloatArray:
+    """(S, 3) robust sphere fits from S starts at once: each to the points ``P[W[s]]``.
+
+    The objective of :func:`fit_sphere` (soft-L1 of the surface distances, scale ``scale_m``), solved by
+    iteratively reweighted Gauss-Newton with a small Levenberg damping, all starts in one array
+    computation (the screening fits of :func:`fit_sphere_multistart`; the caller refits the winner).
+    """
+    C = starts.astype(float).copy()
+    mask = W.astype(float)
+    for _ in range(iters):
+        D = P[None, :, :] - C[:, None, :]  # (S, n, 3)
+        dist = np.maximum(np.sqrt((D * D).sum(axis=2)), 1e-12)
+        res = dist - radius_m
+        w = mask / np.sqrt(1.0 + (res / scale_m) ** 2)  # soft-L1's IRLS weight rho'(z)
+        Jc = D / dist[:, :, None]  # minus d res / d c
+        wJ = Jc * w[:, :, None]
+        H = np.matmul(wJ.transpose(0, 2, 1), Jc)  # (S, 3, 3)
+        g = -(wJ * res[:, :, None]).sum(axis=1)  # (S, 3)
+        H += 1e-9 * np.eye(3)[None] * (1.0 + np.trace(H, axis1=1, axis2=2))[:, None, None]
+        step = -np.linalg.solve(H, g[:, :, None])[:, :, 0]
+        C += step
+        if np.abs(step).max() < 1e-5:  # 10 um: a screening fit (the winner is refitted)
+            break
+    return C
 
 
 def seen_through(
