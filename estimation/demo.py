@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.datasets.demo_world import DemoConfig, DemoWorld, capture_view, make_demo_world
+from calgraph.estimation.errors import DegenerateError
 from calgraph.estimation.geometry import (
     StereoParams,
     camera_model,
@@ -68,6 +69,7 @@ __all__ = [
     "mapmerge_stage",
     "posegraph_stage",
     "closure_drift_covariance",
+    "odometry_chain_covariance",
     "planning_stage",
     "run_demo",
     "map_in_world",
@@ -420,9 +422,11 @@ def mapmerge_stage(world: DemoWorld, areas: list[AreaMap], state: SharedState) -
     odom = odometry_poses(world)
     # odometry's rough prior on T_a_b: the base pose at B's first view in the frame of A (the first pose)
     prior = planar_pose_matrix(relative_planar(odom[0], odom[world.views_b[0]]))
-    # gate the hypotheses at 3 sigma of the heading odometry accumulates up to B's first view
+    # The hypotheses are gated loosely around the prior (5 sigma of the heading odometry accumulates up
+    # to B's first view); the merge is then accepted only if it is consistent with the prior under both
+    # covariances, the odometry chain's and the estimate's own (chi-square, 3 dof, 99.9 %).
     n_steps = int(world.views_b[0])
-    gate_rot_deg = float(np.degrees(3.0 * world.odom_sigma[2] * np.sqrt(n_steps)))
+    gate_rot_deg = float(np.degrees(5.0 * world.odom_sigma[2] * np.sqrt(n_steps)))
     # the fixed match threshold: half the least distance between two objects of the world, so a centre
     # (good to a few cm) falls within it of one object only, however far the prior put it
     c = world.config
@@ -431,6 +435,16 @@ def mapmerge_stage(world: DemoWorld, areas: list[AreaMap], state: SharedState) -
         threshold="fixed", eps0_m=eps0, prior_gate_rot_deg=gate_rot_deg, prior_gate_trans_m=0.6, min_matches=3
     )
     result = merge_maps(a.local_map, b.local_map, cfg, prior_T_a_b=prior)
+    C_prior = odometry_chain_covariance(world, 0, int(world.views_b[0]))
+    d = _planar_log(prior, result.T_a_b)
+    prior_nees = float(d @ np.linalg.solve(C_prior + _closure_covariance(result), d))
+    if prior_nees > 16.27:
+        raise DegenerateError(
+            "the transform T_a_b",
+            f"the estimate from {len(result.matches)} common points is {np.degrees(abs(d[2])):.1f} deg / "
+            f"{np.linalg.norm(d[:2]):.2f} m from the odometry prior: Mahalanobis distance^2 {prior_nees:.1f} under "
+            "both covariances, above the chi-square 99.9 % bound 16.27 (3 dof)",
+        )
     log_mapmerge(state, a.local_map, b.local_map, result, prefix="mapmerge")
     T_true = invert_transform(a.T_world_map_true) @ b.T_world_map_true
     rot, trans = pose_error(result.T_a_b, T_true)
@@ -441,6 +455,7 @@ def mapmerge_stage(world: DemoWorld, areas: list[AreaMap], state: SharedState) -
     metrics = {
         "matches": float(len(result.matches)),
         "wrong_matches": float(wrong),
+        "prior_nees": prior_nees,
         "rot_err_deg": float(np.degrees(rot)),
         "trans_err_m": trans,
         "sigma_rot_deg": result.estimate.sigma_rot_deg,
@@ -492,6 +507,34 @@ def _chain_perturbations(
             Tp = planar_pose_matrix(chain[int(k) - origin])[np.ix_([0, 1, 3], [0, 1, 3])]
             out[s, v] = Tp @ np.linalg.inv(Tn)
     return out
+
+
+def odometry_chain_covariance(world: DemoWorld, i: int, j: int) -> FloatArray:
+    """(3, 3) first-order covariance of the odometry pose ``j`` relative to pose ``i`` (Pose2 tangent at pose j).
+
+    Each increment's noise is additive in its ``(x, y, yaw)`` (``world.odom_sigma``); propagated with
+    the planar adjoints of the poses along the chain.
+    """
+    P = np.zeros(3)
+    S = np.zeros((3, 3))
+    Jm = np.array([[0.0, -1.0], [1.0, 0.0]])
+    for d in world.base_odom[i:j]:
+        P = compose_planar(P, d)
+        G = np.eye(3)
+        c, s = np.cos(d[2]), np.sin(d[2])
+        G[:2, :2] = [[c, s], [-s, c]]  # additive (x, y) noise of the increment, in its end frame
+        A = np.eye(3)
+        c, s = np.cos(P[2]), np.sin(P[2])
+        A[:2, :2] = [[c, -s], [s, c]]
+        A[:2, 2] = -Jm @ P[:2]
+        S += (A @ G) @ np.diag(world.odom_sigma**2) @ (A @ G).T
+    # left perturbation (in i's frame) -> right perturbation (at pose j): Ad(P)^-1
+    A = np.eye(3)
+    c, s = np.cos(P[2]), np.sin(P[2])
+    A[:2, :2] = [[c, -s], [s, c]]
+    A[:2, 2] = -Jm @ P[:2]
+    Ai = np.linalg.inv(A)
+    return Ai @ S @ Ai.T
 
 
 def closure_drift_covariance(

@@ -7,8 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from calgraph.datasets.demo_world import DemoConfig, make_demo_world
-from calgraph.estimation.demo import AreaMap, closure_drift_covariance
-from calgraph.estimation.geometry import compose_planar
+from calgraph.estimation.demo import AreaMap, closure_drift_covariance, odometry_chain_covariance
+from calgraph.estimation.geometry import compose_planar, relative_planar
 from calgraph.estimation.mapmerge import LocalMap
 
 J = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -89,3 +89,23 @@ def test_no_matches_no_drift():
     world = make_demo_world(DemoConfig.small(seed=3))
     a = _area("A", np.zeros((0, 2)), np.zeros(0, dtype=int))
     assert np.all(closure_drift_covariance(world, [a, a], SimpleNamespace(matches=np.zeros((0, 2), int))) == 0)  # type: ignore[arg-type]
+
+
+def test_odometry_chain_covariance_matches_sampled_chains():
+    world = make_demo_world(DemoConfig.small(seed=5))
+    j = int(world.views_b[0])
+    C = odometry_chain_covariance(world, 0, j)
+    rng = np.random.default_rng(7)
+    nominal = np.zeros(3)
+    for d in world.base_odom[:j]:
+        nominal = compose_planar(nominal, d)
+    xi = []
+    for _ in range(3000):
+        p = np.zeros(3)
+        for d in world.base_odom[:j]:
+            p = compose_planar(p, d + rng.normal(0.0, 1.0, 3) * world.odom_sigma)
+        xi.append(relative_planar(nominal, p))  # right perturbation at the nominal end pose
+    S = np.cov(np.array(xi).T)
+    sd = np.sqrt(np.diag(S))
+    assert np.allclose(np.sqrt(np.diag(C)), sd, rtol=0.08)
+    assert np.allclose(C / np.outer(sd, sd), S / np.outer(sd, sd), atol=0.08)
