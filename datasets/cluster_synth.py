@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.registry import DatasetInfo, register
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import read_text
+from calgraph.estimation.files import MAX_ABS_VALUE, iter_lines
 
 __all__ = ["ClusterData", "make_blobs", "load_points_csv", "EXAMPLES_DIR"]
 
@@ -87,23 +87,35 @@ def make_blobs(
     return ClusterData(np.vstack(pts), C, np.concatenate(labels).astype(np.int64), name=f"blobs{dim}d")
 
 
+#: rows parsed before they are packed into a float array (bounds the Python objects alive at once)
+_CSV_CHUNK_ROWS = 8192
+
+
 def load_points_csv(path: str | os.PathLike[str]) -> NDArray[np.float64]:
     """Read points from a CSV file: one point per row, s numeric columns.
 
     Blank lines and lines starting with ``#`` are skipped; a first non-comment row that is
-    not numeric is taken as a header. Every row must have the same number of finite values.
+    not numeric is taken as a header. Every row must have the same number of finite values, none
+    larger in magnitude than :data:`calgraph.estimation.files.MAX_ABS_VALUE`.
+    The file is streamed (:func:`calgraph.estimation.files.iter_lines`): rows are packed into float
+    arrays every few thousand, so memory stays near the size of the points (8 bytes per value),
+    and a line over :data:`calgraph.estimation.files.MAX_LINE_BYTES` is an error.
 
     Raises
     ------
     InputError naming the file and line of the first bad row.
     """
     p = Path(path)
-    text = read_text(p, what="points file")
+    chunks: list[NDArray[np.float64]] = []
     rows: list[list[float]] = []
     width = None
     header_allowed = True
-    for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
-        cells = [c.strip() for c in row]
+    for lineno, _, line in iter_lines(p, what="points file"):
+        assert line is not None
+        try:
+            cells = [c.strip() for c in next(csv.reader([line]), [])]
+        except csv.Error as exc:
+            raise InputError(f"not a CSV row: {exc}", path=p, line=lineno) from None
         if not cells or all(c == "" for c in cells) or cells[0].startswith("#"):
             continue
         try:
@@ -112,18 +124,29 @@ def load_points_csv(path: str | os.PathLike[str]) -> NDArray[np.float64]:
             if header_allowed:
                 header_allowed = False
                 continue
-            raise InputError(f"expected {width or 's'} numbers, got {','.join(cells)!r}", path=p, line=lineno) from None
+            shown = ",".join(cells)
+            shown = shown if len(shown) <= 80 else shown[:77] + "..."
+            raise InputError(f"expected {width or 's'} numbers, got {shown!r}", path=p, line=lineno) from None
         header_allowed = False
         if not all(math.isfinite(v) for v in values):
-            raise InputError(f"non-finite coordinate in {','.join(cells)!r}", path=p, line=lineno)
+            shown = ",".join(cells)
+            shown = shown if len(shown) <= 80 else shown[:77] + "..."
+            raise InputError(f"non-finite coordinate in {shown!r}", path=p, line=lineno)
+        if not all(abs(v) <= MAX_ABS_VALUE for v in values):
+            raise InputError(f"coordinate magnitude over the limit of {MAX_ABS_VALUE:g}", path=p, line=lineno)
         if width is None:
             width = len(values)
         elif len(values) != width:
             raise InputError(f"expected {width} columns, got {len(values)}", path=p, line=lineno)
         rows.append(values)
-    if not rows:
+        if len(rows) >= _CSV_CHUNK_ROWS:
+            chunks.append(np.array(rows, dtype=float))
+            rows = []
+    if rows:
+        chunks.append(np.array(rows, dtype=float))
+    if not chunks:
         raise InputError("no points in file", path=p)
-    return np.array(rows, dtype=float)
+    return chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
 
 
 def _example(name: str) -> ClusterData:

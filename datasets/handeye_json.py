@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import check_keys, load_json, write_atomic
+from calgraph.estimation.files import check_keys, load_json, number_array, write_atomic
 from calgraph.estimation.geometry import as_transform
 from calgraph.estimation.handeye.data import SETUPS, HandEyeData, HandEyeSigmas, HandEyeTruth
 
@@ -106,9 +106,9 @@ def _numbers(ctx: _Ctx, value: Any, shape: tuple[int, ...], field: str, allow_nu
     if len(shape) == 0:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ctx.error(f"expected a number, got {json.dumps(value)[:40]}", field)
-        if not math.isfinite(value):
+        if isinstance(value, float) and not math.isfinite(value):
             raise ctx.error(f"expected a finite number, got {value}", field)
-        return np.asarray(float(value))
+        return number_array(value, ndim=0, path=ctx.path, field=field)  # also: no magnitude over MAX_ABS_VALUE
     if not isinstance(value, list) or len(value) != shape[0]:
         got = f"a list of {len(value)}" if isinstance(value, list) else type(value).__name__
         raise ctx.error(f"expected a list of {shape[0]}, got {got}", field)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import check_keys, load_json, write_atomic
+from calgraph.estimation.files import MAX_ABS_VALUE, check_keys, load_json, number_array, write_atomic
 from calgraph.estimation.geometry import StereoParams, as_transform
 from calgraph.estimation.mapmerge.localmap import FloatArray, LocalMap, MapPair, is_planar
 
@@ -50,10 +50,7 @@ def _field(obj: Any, key: str, path: str, where: str) -> Any:
 
 
 def _finite_array(x: Any, shape_tail: tuple[int, ...], path: str, fld: str) -> FloatArray:
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("expected an array of numbers", path=path, field=fld) from None
+    a = number_array(x, ndim=len(shape_tail) + 1, path=path, field=fld)
     if a.ndim != len(shape_tail) + 1 or a.shape[1:] != shape_tail:
         want = "(N, " + ", ".join(map(str, shape_tail)) + ")"
         raise InputError(f"expected shape {want}, got {a.shape}", path=path, field=fld)
@@ -64,12 +61,9 @@ def _finite_array(x: Any, shape_tail: tuple[int, ...], path: str, fld: str) -> F
 
 
 def _positive(x: Any, path: str, fld: str) -> float:
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        raise InputError(f"expected a number, got {x!r}", path=path, field=fld) from None
-    if not np.isfinite(v) or v <= 0:
-        raise InputError(f"expected a positive finite number, got {x!r}", path=path, field=fld)
+    v = float(number_array(x, ndim=0, path=path, field=fld))
+    if not v >= 1.0 / MAX_ABS_VALUE:  # also refuses subnormals, whose inverse squares overflow
+        raise InputError(f"expected a positive number >= {1.0 / MAX_ABS_VALUE:g}, got {x!r}", path=path, field=fld)
     return v
 
 
@@ -88,7 +82,11 @@ def parse_map(obj: Any, *, path: str = "<input>", where: str = "maps[0]", name: 
     )
     pts = _finite_array(_field(obj, "points", path, where), (3,), path, f"{where}.points")
     pv_raw = _field(obj, "point_view", path, where)
-    pv = np.asarray(pv_raw)
+    pv = number_array(pv_raw, ndim=1, path=path, field=f"{where}.point_view") if isinstance(pv_raw, list) else None
+    if pv is None:
+        raise InputError(
+            f"expected a list of view indices, got {type(pv_raw).__name__}", path=path, field=f"{where}.point_view"
+        )
     if pv.ndim != 1 or len(pv) != len(pts):
         raise InputError(
             f"expected {len(pts)} view indices (one per point), got shape {pv.shape}",
@@ -105,14 +103,14 @@ def parse_map(obj: Any, *, path: str = "<input>", where: str = "maps[0]", name: 
     vps = np.stack([as_transform(T, field=f"{where}.view_points[{k}]") for k, T in enumerate(vps_arr)])
     if len(pv) and (pv.min() < 0 or pv.max() >= len(vps)):
         raise InputError(f"view index out of range 0..{len(vps) - 1}", path=path, field=f"{where}.point_view")
-    fov = np.asarray(_field(obj, "fov_deg", path, where), dtype=float)
+    fov = number_array(_field(obj, "fov_deg", path, where), ndim=1, path=path, field=f"{where}.fov_deg")
     if fov.shape != (2,) or not np.all(np.isfinite(fov)) or np.any(fov <= 0) or np.any(fov >= 180):
         raise InputError(
             f"expected [horizontal, vertical] in (0, 180) degrees, got {fov.tolist()}",
             path=path,
             field=f"{where}.fov_deg",
         )
-    rng = np.asarray(_field(obj, "range_m", path, where), dtype=float)
+    rng = number_array(_field(obj, "range_m", path, where), ndim=1, path=path, field=f"{where}.range_m")
     if rng.shape != (2,) or not np.all(np.isfinite(rng)) or rng[0] < 0 or rng[1] <= rng[0]:
         raise InputError(
             f"expected [near, far] with 0 <= near < far, got {rng.tolist()}", path=path, field=f"{where}.range_m"
@@ -174,6 +172,7 @@ def read_mapmerge_json(path: str | os.PathLike[str]) -> MapPair:
     b = parse_map(maps[1], path=p, where="maps[1]", name="B")
     prior = None
     if doc.get("prior_T_a_b") is not None:
+        number_array(doc["prior_T_a_b"], ndim=2, path=p, field="prior_T_a_b")
         try:
             prior = as_transform(doc["prior_T_a_b"], field="prior_T_a_b")
         except InputError as exc:

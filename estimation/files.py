@@ -23,31 +23,43 @@ import errno
 import json
 import math
 import os
-import tempfile
-from collections.abc import Iterable, Mapping
+import secrets
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from calgraph.estimation.errors import InputError
 
 __all__ = [
+    "MAX_ABS_VALUE",
     "MAX_INPUT_BYTES",
     "MAX_JSON_DEPTH",
+    "MAX_LINE_BYTES",
     "check_keys",
     "check_nesting",
     "decode_text",
+    "iter_lines",
+    "open_input",
     "key_path",
+    "number_array",
     "load_json",
     "read_bytes",
     "read_text",
+    "temp_name",
     "to_jsonable",
     "write_atomic",
+    "write_error",
 ]
 
 #: default size limit of a text input file (bytes)
 MAX_INPUT_BYTES = 1 << 30
+#: default limit of one line of a streamed text file (bytes): CSV rows, JSON-lines records
+MAX_LINE_BYTES = 1 << 20
+#: largest magnitude of a coordinate or other number read from a file: beyond it float64 geometry
+#: loses every sub-millimetre digit of a metre-scale scene and squares overflow soon after (1e308)
+MAX_ABS_VALUE = 1e12
 #: default limit of the nesting depth of a JSON (or YAML) document: lists and objects within each other
 MAX_JSON_DEPTH = 64
 
@@ -74,36 +86,97 @@ def read_bytes(
         The option or field that named the file (e.g. ``--input``), if any.
     """
     p = Path(path)
-    try:
-        with open(p, "rb") as f:
+    with open_input(p, what=what, field=field) as f:
+        try:
             raw = f.read() if max_bytes is None else f.read(max_bytes + 1)
-    except FileNotFoundError:
-        raise InputError(f"{what} not found", path=p, field=field) from None
-    except IsADirectoryError:
-        raise InputError(f"is a directory; expected a {what}", path=p, field=field) from None
-    except PermissionError:
-        raise InputError(f"permission denied: cannot read the {what}", path=_short(p), field=field) from None
-    except OSError as exc:
-        reason = "file name too long" if exc.errno == errno.ENAMETOOLONG else (exc.strerror or str(exc))
-        raise InputError(f"cannot read the {what}: {reason}", path=_short(p), field=field) from None
+        except OSError as exc:  # e.g. EISDIR on read, EIO
+            raise InputError(f"cannot read the {what}: {exc.strerror or exc}", path=_short(p), field=field) from None
     if max_bytes is not None and len(raw) > max_bytes:
         raise InputError(f"the {what} is larger than the limit of {max_bytes} bytes", path=p, field=field)
     return raw
 
 
+def open_input(path: str | os.PathLike[str], *, what: str = "file", field: str | None = None) -> BinaryIO:
+    """``path`` opened for reading in binary mode, or an :class:`InputError` naming the file (missing, a
+    directory, permission denied, a name too long, ...). Use it as a context manager."""
+    p = Path(path)
+    try:
+        f = open(p, "rb")  # noqa: SIM115 - the caller closes it
+    except FileNotFoundError:
+        raise InputError(f"{what} not found", path=_short(p), field=field) from None
+    except IsADirectoryError:
+        raise InputError(f"is a directory; expected a {what}", path=_short(p), field=field) from None
+    except PermissionError:
+        raise InputError(f"permission denied: cannot read the {what}", path=_short(p), field=field) from None
+    except OSError as exc:
+        reason = "file name too long" if exc.errno == errno.ENAMETOOLONG else (exc.strerror or str(exc))
+        raise InputError(f"cannot read the {what}: {reason}", path=_short(p), field=field) from None
+    if os.path.isdir(p):  # some systems open a directory without complaint
+        f.close()
+        raise InputError(f"is a directory; expected a {what}", path=_short(p), field=field)
+    return f
+
+
+def iter_lines(
+    path: str | os.PathLike[str],
+    *,
+    max_line_bytes: int = MAX_LINE_BYTES,
+    what: str = "file",
+    field: str | None = None,
+    keep_torn_tail: bool = True,
+) -> Iterator[tuple[int, int, str | None]]:
+    """Stream the lines of a UTF-8 text file: ``(line number, byte offset after the line, text)``.
+
+    Memory is bounded by ``max_line_bytes``, whatever the file's size: a longer line is an
+    :class:`InputError` naming the file and line; so are bytes that are not UTF-8 (the line is
+    decoded on its own). The text has its line ending removed. When the file does not end in a
+    newline, its last line is yielded as usual, or (``keep_torn_tail=False``) as ``None`` text: a line
+    torn by a kill, for readers that ignore it.
+    """
+    p = Path(path)
+    with open_input(p, what=what, field=field) as f:
+        lineno, offset = 0, 0
+        while True:
+            try:
+                raw = f.readline(max_line_bytes + 1)
+            except OSError as exc:
+                raise InputError(
+                    f"cannot read the {what}: {exc.strerror or exc}", path=_short(p), field=field
+                ) from None
+            if not raw:
+                return
+            lineno += 1
+            offset += len(raw)
+            if len(raw) > max_line_bytes and not raw.endswith(b"\n"):
+                raise InputError(
+                    f"line longer than the limit of {max_line_bytes} bytes", path=_short(p), line=lineno, field=field
+                )
+            if not raw.endswith(b"\n") and not keep_torn_tail:
+                yield lineno, offset, None
+                return
+            text = decode_text(raw, path=p, line=lineno, field=field, offset=offset - len(raw))
+            yield lineno, offset, text.rstrip("\r\n")
+
+
 def decode_text(
-    raw: bytes, *, path: str | os.PathLike[str] | None = None, line: int | None = None, field: str | None = None
+    raw: bytes,
+    *,
+    path: str | os.PathLike[str] | None = None,
+    line: int | None = None,
+    field: str | None = None,
+    offset: int = 0,
 ) -> str:
     """``raw`` as UTF-8, or an :class:`InputError` naming the file and the line of the first bad byte.
 
-    ``line`` is the line ``raw`` starts on, if it is one line of a larger file.
+    ``line`` is the line ``raw`` starts on and ``offset`` the file offset of its first byte, if it is
+    one line of a larger file.
     """
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         at = line if line is not None else raw.count(b"\n", 0, exc.start) + 1
         raise InputError(
-            f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); is it a binary file?",
+            f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {offset + exc.start}); is it a binary file?",
             path=None if path is None else _short(Path(path)),
             line=at,
             field=field,
@@ -205,30 +278,140 @@ def load_json(
     return obj
 
 
+def temp_name(final: str | os.PathLike[str]) -> Path:
+    """A temporary name next to ``final``, unique per run: ``.NAME.PID.RANDOM.partial`` (hidden, and short
+    enough for the file system even when NAME is near its 255-byte limit)."""
+    p = Path(final)
+    return p.with_name(f".{p.name[:100]}.{os.getpid()}.{secrets.token_hex(4)}.partial")
+
+
+def write_error(
+    exc: OSError, path: str | os.PathLike[str], *, field: str | None = None, what: str = "file"
+) -> InputError:
+    """The :class:`InputError` (exit 2) for a failed write of ``path``: the reason in words, the file named."""
+    reasons = {
+        errno.ENOSPC: "no space left on the device",
+        errno.EDQUOT: "disk quota exceeded",
+        errno.EROFS: "read-only file system",
+        errno.EACCES: "permission denied",
+        errno.EPERM: "permission denied",
+        errno.ENAMETOOLONG: "file name too long",
+        errno.ENOTDIR: "a component of the path is not a directory",
+        errno.ENOENT: "the directory does not exist",
+        errno.EISDIR: "is a directory",
+        errno.EFBIG: "file too large",
+    }
+    reason = reasons.get(exc.errno or 0, exc.strerror or str(exc))
+    return InputError(f"cannot write the {what}: {reason}", path=_short(Path(path)), field=field)
+
+
 def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, field: str | None = None) -> Path:
     """Write ``data`` (bytes, or text as UTF-8) to ``path`` atomically; returns the path.
 
-    Raises :class:`InputError` (naming ``field``) when the directory does not exist. On any
-    failure the temporary file is removed and the target is left as it was.
+    The data go to a temporary file next to ``path`` (:func:`temp_name`, unique per run, so two runs
+    writing the same path never share one), are flushed to disk and checked complete (its size on
+    disk is the data's), then the temporary file is renamed over ``path`` in one step. Every failure
+    (the directory missing or not a directory, read-only, permission denied, a name too long, no space
+    left) is an :class:`InputError` naming the file and ``field``; the temporary file is removed and
+    the target is left as it was, also on Ctrl-C.
     """
     p = Path(path)
     parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"directory {str(parent)!r} does not exist", path=p, field=field)
+    try:
+        parent_is_dir = parent.is_dir()
+    except OSError as exc:  # a name too long
+        raise write_error(exc, p, field=field) from None
+    if not parent_is_dir:
+        raise InputError(f"directory {_short(parent)!r} does not exist", path=_short(p), field=field)
+    if p.is_dir():
+        raise InputError("cannot write the file: is a directory", path=_short(p), field=field)
     raw = data.encode("utf-8") if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".partial", dir=parent)
+    tmp = temp_name(p)
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except OSError as exc:
+        raise write_error(exc, p, field=field) from None
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(raw)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it 0600
+            written = os.fstat(f.fileno()).st_size
+        if written != len(raw):  # pragma: no cover - write() raises first on a full disk
+            raise InputError(
+                f"cannot write the file: {written} of {len(raw)} bytes written", path=_short(p), field=field
+            )
         os.replace(tmp, p)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise write_error(exc, p, field=field) from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
     return p
+
+
+def number_array(
+    value: Any,
+    *,
+    ndim: int | None = None,
+    path: str | os.PathLike[str] | None = None,
+    field: str | None = None,
+    line: int | None = None,
+    max_abs: float | None = MAX_ABS_VALUE,
+) -> np.ndarray:
+    """A parsed JSON (or YAML) value as a float array, checked before numpy sees it.
+
+    ``value`` must be a number or a rectangular nested list of numbers (``ndim`` levels if given);
+    booleans, strings, nulls and objects are refused, as are NaN, inf, integers too large for a float
+    and magnitudes over ``max_abs`` (None: no limit). Every refusal is an :class:`InputError` naming
+    the file, ``field`` and the index of the first bad entry (``field[2][1]``).
+    """
+
+    def bad(message: str, where: str) -> InputError:
+        return InputError(message, path=path, line=line, field=f"{field or ''}{where}" or None)
+
+    shape: list[int] = []
+    probe = value
+    while isinstance(probe, list):
+        shape.append(len(probe))
+        if not probe:
+            break
+        probe = probe[0]
+    if ndim is not None and len(shape) != ndim:
+        got = f"{len(shape)} level(s) of lists" if shape else f"a {_kind(value)}"
+        raise bad(f"expected {ndim} level(s) of lists of numbers, got {got}", "")
+    stack: list[tuple[Any, int, str]] = [(value, 0, "")]
+    while stack:
+        v, depth, where = stack.pop()
+        if depth < len(shape):
+            if not isinstance(v, list):
+                raise bad(f"expected a list of {shape[depth]}, got a {_kind(v)}", where)
+            if len(v) != shape[depth]:
+                raise bad(f"ragged: a list of {len(v)} where the first has {shape[depth]}", where)
+            stack.extend((x, depth + 1, f"{where}[{i}]") for i, x in reversed(list(enumerate(v))))
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            shown = json.dumps(v)[:40] if isinstance(v, (str, list, dict)) or v is None else repr(v)
+            raise bad(f"expected a number, got {shown}", where)
+        if isinstance(v, int) and max_abs is None and v.bit_length() > 1023:
+            raise bad("integer too large for a float", where)
+        if isinstance(v, float) and not math.isfinite(v):
+            raise bad(f"expected a finite number, got {v}", where)
+        if max_abs is not None and abs(v) > max_abs:
+            shown = (
+                f"an integer of {len(str(abs(v)))} digits" if isinstance(v, int) and v.bit_length() > 64 else f"{v:g}"
+            )
+            raise bad(f"magnitude over the limit of {max_abs:g}, got {shown}", where)
+    return np.asarray(value, dtype=float)
+
+
+def _kind(v: Any) -> str:
+    return {dict: "object", list: "list", str: "string", bool: "boolean"}.get(
+        type(v), "null" if v is None else "number"
+    )
 
 
 def to_jsonable(x: Any) -> Any:

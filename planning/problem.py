@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import check_keys, load_json
+from calgraph.estimation.files import MAX_ABS_VALUE, check_keys, load_json, number_array
 from calgraph.planning.geometry import ObstacleMap, as_polygon, as_polygons, boundary_wall, inflate, strictly_inside
 
 __all__ = [
@@ -57,6 +57,8 @@ _OBSTACLE_KEYS = ("vertices", "velocity", "waypoints")
 
 
 def _point(x: Any, field: str, path: str | None) -> FloatArray:
+    if not isinstance(x, (np.ndarray, tuple)):  # a parsed JSON value: numbers only, none over MAX_ABS_VALUE
+        number_array(x, path=path, field=field)
     try:
         a = np.asarray(x, dtype=float)
     except (TypeError, ValueError):
@@ -68,10 +70,16 @@ def _point(x: Any, field: str, path: str | None) -> FloatArray:
     return a
 
 
+def _coords(x: Any, field: str, path: str | None) -> Any:
+    """``x`` unchanged once it is checked to be a list of points of numbers (finite, under MAX_ABS_VALUE)."""
+    number_array(x, ndim=2, path=path, field=field)
+    return x
+
+
 def _positive(x: Any, field: str, path: str | None, *, allow_zero: bool = False) -> float:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         raise InputError(f"expected a number, got {x!r}", path=path, field=field)
-    v = float(x)
+    v = float(x) if abs(x) <= MAX_ABS_VALUE else math.inf  # also integers too large for a float
     if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         want = ">= 0" if allow_zero else "> 0"
         raise InputError(f"expected a finite number {want}, got {x!r}", path=path, field=field)
@@ -264,24 +272,32 @@ def problem_from_dict(d: Any, *, path: str | None = None, source: str = "") -> S
     goal = _point(d["goal"], "goal", path)
     radius = _positive(d.get("robot_radius", 0.0), "robot_radius", path, allow_zero=True)
     src = source or (str(path) if path else "")
-    boundary = None if d.get("boundary") is None else as_polygon(d["boundary"], field="boundary", path=path)
+    boundary = (
+        None
+        if d.get("boundary") is None
+        else as_polygon(_coords(d["boundary"], "boundary", path), field="boundary", path=path)
+    )
     if not moving:
-        polys = [as_polygon(o, field=f"obstacles[{i}]", path=path) for i, o in enumerate(obstacles)]
+        polys = [
+            as_polygon(_coords(o, f"obstacles[{i}]", path), field=f"obstacles[{i}]", path=path)
+            for i, o in enumerate(obstacles)
+        ]
         return StaticProblem(polys, start, goal, radius, src, boundary)
     movers = []
     for i, o in enumerate(obstacles):
         f = f"obstacles[{i}]"
         if not isinstance(o, dict):
-            movers.append(MovingObstacle.constant(as_polygon(o, field=f, path=path)))
+            movers.append(MovingObstacle.constant(as_polygon(_coords(o, f, path), field=f, path=path)))
             continue
         check_keys(o, _OBSTACLE_KEYS, where=f, path=path, belongs=dict.fromkeys(_MOVING_KEYS, "at the top level"))
         if "vertices" not in o:
             raise InputError("missing", path=path, field=f"{f}.vertices")
-        poly = as_polygon(o["vertices"], field=f"{f}.vertices", path=path)
+        poly = as_polygon(_coords(o["vertices"], f"{f}.vertices", path), field=f"{f}.vertices", path=path)
         if "velocity" in o and "waypoints" in o:
             raise InputError("give either velocity or waypoints, not both", path=path, field=f)
         if "waypoints" in o:
-            movers.append(MovingObstacle.from_waypoints(poly, o["waypoints"], field=f"{f}.waypoints", path=path))
+            wp = _coords(o["waypoints"], f"{f}.waypoints", path)
+            movers.append(MovingObstacle.from_waypoints(poly, wp, field=f"{f}.waypoints", path=path))
         else:
             vel = _point(o.get("velocity", [0.0, 0.0]), f"{f}.velocity", path)
             movers.append(MovingObstacle(poly, np.zeros(1), np.zeros((1, 2)), vel))

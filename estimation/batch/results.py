@@ -13,14 +13,26 @@ from calgraph.estimation.files import decode_text, read_bytes
 __all__ = ["read_results"]
 
 
+class _NotJson(Exception):
+    pass
+
+
+def _no_constant(name: str) -> Any:
+    raise _NotJson(name)
+
+
 def _scan(path: Path) -> tuple[list[dict[str, Any]], int, bool]:
     """Complete records of a results file, the byte length they span, and whether a torn tail follows.
 
     Every record is written as one line ending in a newline, in one write; bytes after the last
     newline are a line torn by a kill and are ignored. A bad line before that is an error.
     """
-    if not path.exists():
+    try:
+        path.stat()
+    except FileNotFoundError:
         return [], 0, False
+    except OSError:
+        pass  # a name too long, a component that is a file, ...: read_bytes names the reason
     lines = read_bytes(path, max_bytes=None, what="results file").split(b"\n")
     records: list[dict[str, Any]] = []
     good_end = 0
@@ -30,9 +42,13 @@ def _scan(path: Path) -> tuple[list[dict[str, Any]], int, bool]:
             continue
         text = decode_text(line, path=path, line=i + 1)
         try:
-            rec = json.loads(text)
+            rec = json.loads(text, parse_constant=_no_constant)
         except json.JSONDecodeError as exc:
             raise InputError(f"corrupt record: {exc.msg}", path=path, line=i + 1) from exc
+        except _NotJson as exc:
+            raise InputError(
+                f"corrupt record: {exc} is not JSON (the writer never writes it)", path=path, line=i + 1
+            ) from None
         except (RecursionError, ValueError) as exc:  # nested too deeply; an integer of > 4300 digits
             raise InputError(f"corrupt record: {type(exc).__name__}", path=path, line=i + 1) from None
         if not isinstance(rec, dict) or "task_id" not in rec:
@@ -44,8 +60,39 @@ def _scan(path: Path) -> tuple[list[dict[str, Any]], int, bool]:
                 line=i + 1,
                 field="task_id",
             )
+        _check_record(rec, path, i + 1)
         records.append(rec)
     return records, good_end, bool(lines[-1])
+
+
+#: record field -> the JSON types it may hold (absent is allowed; see :func:`calgraph.estimation.batch.jobs.run_task`)
+_RECORD_TYPES: dict[str, tuple[type, ...]] = {
+    "job": (str,),
+    "status": (str,),
+    "params": (dict,),
+    "result": (dict, type(None)),
+    "timings": (dict, type(None)),
+    "seed": (int,),
+    "repetition": (int,),
+}
+_TYPE_NAMES = {str: "a string", dict: "an object", type(None): "null", int: "an integer"}
+
+
+def _check_record(rec: dict[str, Any], path: Path, line: int) -> None:
+    """The fields the readers of a record use have the types :func:`run_task` writes."""
+    for key, types in _RECORD_TYPES.items():
+        if key in rec and (not isinstance(rec[key], types) or isinstance(rec[key], bool)):
+            want = " or ".join(_TYPE_NAMES[t] for t in types)
+            raise InputError(
+                f"not a batch record ({key} is a {type(rec[key]).__name__}, expected {want})",
+                path=path,
+                line=line,
+                field=key,
+            )
+    for key in ("result", "timings"):
+        for k, v in (rec.get(key) or {}).items():
+            if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 1023:
+                raise InputError("integer too large for a float", path=path, line=line, field=f"{key}.{k}")
 
 
 def read_results(path: str | os.PathLike[str]) -> list[dict[str, Any]]:

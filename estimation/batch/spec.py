@@ -138,8 +138,9 @@ def _load_yaml(p: Path) -> Any:
                     raise _AliasLimit(self.peek_event().start_mark.line + 1)
             return super().compose_node(parent, index)
 
-    loader = Loader(text)
+    loader = None
     try:
+        loader = Loader(text)  # its reader refuses unprintable characters (NUL, control bytes) at once
         return loader.get_single_data()
     except _AliasLimit as exc:
         raise InputError(
@@ -147,6 +148,9 @@ def _load_yaml(p: Path) -> Any:
             path=p,
             line=exc.line,
         ) from None
+    except yaml.reader.ReaderError as exc:
+        at = text.count("\n", 0, exc.position) + 1
+        raise InputError(f"invalid YAML: {exc.reason} (character #x{exc.character:04x})", path=p, line=at) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = None if mark is None else mark.line + 1
@@ -156,7 +160,8 @@ def _load_yaml(p: Path) -> Any:
     except ValueError as exc:  # e.g. an integer literal over sys.get_int_max_str_digits()
         raise InputError(f"invalid YAML value: {exc}", path=p) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def _is_json_value(v: Any) -> bool:

@@ -18,7 +18,8 @@ Common options: ``--seed`` (not on jobs with ``SEEDED = False``), ``--out``, ``-
 (text, or one JSON object with ``--json``) on stdout; progress, messages and errors on stderr
 (``--quiet`` keeps only errors there).
 Exit codes: 0 success, 2 bad input or usage, 3 degenerate or unobservable problem, 4 solver failure,
-130 Ctrl-C, 143 SIGTERM, 1 internal error (a bug; with its traceback). On every failure: one line on
+130 Ctrl-C, 143 SIGTERM, 141 the reader of stdout went away (``| head``; quietly), 1 internal error
+(a bug; with its traceback). On every failure: one line on
 stderr and, with ``--json``, one object ``{"command", "error", "exit_code"}`` on stdout (see :func:`main`).
 """
 
@@ -29,6 +30,7 @@ import contextlib
 import importlib
 import inspect
 import json
+import os
 import signal
 import sys
 import threading
@@ -267,10 +269,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(exc, _Terminated):
             return report.fail("terminated (SIGTERM)", 143)
         return report.fail("interrupted", 130)
+    except BrokenPipeError:
+        return _stdout_closed()
     except Exception as exc:
         traceback.print_exc(file=sys.stderr)
         detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         return report.fail(f"internal error (this is a bug, please report it): {detail}", 1)
+
+
+#: exit code when the reader of stdout (or stderr) went away, e.g. ``calgraph datasets list | head -1``:
+#: 128 + SIGPIPE, what a shell reports for a program killed by the broken pipe
+EXIT_BROKEN_PIPE = 128 + 13
+
+
+def _stdout_closed() -> int:
+    """The reader of our output closed the pipe: stop quietly (no traceback, nothing more to write).
+
+    stdout and stderr are pointed at ``/dev/null``, so that the flush at interpreter exit does not
+    raise again (Python's documented recipe for SIGPIPE); returns :data:`EXIT_BROKEN_PIPE`.
+    """
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(AttributeError, OSError, ValueError):  # not a real file (captured)
+            os.dup2(devnull, stream.fileno())
+    os.close(devnull)
+    return EXIT_BROKEN_PIPE
 
 
 def _main(argv: list[str], report: _Report) -> int:

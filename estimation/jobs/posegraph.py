@@ -45,12 +45,30 @@ __all__ = ["posegraph", "DEFAULT_DATASET"]
 def _load(input: str | None, dataset: str | None, format: str) -> PoseGraph:
     if input:
         reader = {"auto": read_posegraph, "g2o": read_g2o, "toro": read_toro}[format]
-        return reader(input)
+        return _check_magnitudes(reader(input), input)
     name = dataset or DEFAULT_DATASET
     datasets.info(name, kind="posegraph", field="--dataset")
     g = datasets.load(name)
     if not isinstance(g, PoseGraph):
         raise InputError(f"dataset {name!r} did not load as a pose graph", field="--dataset")
+    return g
+
+
+def _check_magnitudes(g: PoseGraph, path: str) -> PoseGraph:
+    """Refuse pose and measurement values over :data:`~calgraph.estimation.files.MAX_ABS_VALUE` (e.g. 1e308,
+    which gtsam turns into a non-finite cost), naming the vertex or the edge's line."""
+    from calgraph.estimation.files import MAX_ABS_VALUE
+
+    for v, x in g.poses.items():
+        if np.any(np.abs(x) > MAX_ABS_VALUE):
+            raise InputError(f"vertex {v}: a pose value over the limit of {MAX_ABS_VALUE:g}", path=path)
+    for e in g.edges:
+        if np.any(np.abs(e.measurement) > MAX_ABS_VALUE):
+            raise InputError(
+                f"edge {e.i}-{e.j}: a measurement value over the limit of {MAX_ABS_VALUE:g}",
+                path=path,
+                line=e.line or None,
+            )
     return g
 
 

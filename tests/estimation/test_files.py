@@ -1,3 +1,4 @@
+import errno
 import os
 
 import pytest
@@ -22,11 +23,12 @@ def test_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     target.write_text("old")
 
     def boom(*_a, **_k):
-        raise OSError("disk full")
+        raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(os, "fsync", boom)
-    with pytest.raises(OSError, match="disk full"):
-        write_atomic(target, "new")
+    with pytest.raises(InputError, match="no space left on the device") as e:  # exit 2 naming the file
+        write_atomic(target, "new", field="--write")
+    assert e.value.path == str(target) and e.value.field == "--write"
     assert target.read_text() == "old"
     assert sorted(os.listdir(tmp_path)) == ["out.txt"]
 
