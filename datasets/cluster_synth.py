@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from calgraph.datasets.registry import DatasetInfo, register
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import MAX_ABS_VALUE, iter_lines
+from calgraph.estimation.files import MAX_ABS_VALUE, iter_line_blocks
 
 __all__ = ["ClusterData", "make_blobs", "load_points_csv", "EXAMPLES_DIR"]
 
@@ -87,19 +87,15 @@ def make_blobs(
     return ClusterData(np.vstack(pts), C, np.concatenate(labels).astype(np.int64), name=f"blobs{dim}d")
 
 
-#: rows parsed before they are packed into a float array (bounds the Python objects alive at once)
-_CSV_CHUNK_ROWS = 8192
-
-
 def load_points_csv(path: str | os.PathLike[str]) -> NDArray[np.float64]:
     """Read points from a CSV file: one point per row, s numeric columns.
 
     Blank lines and lines starting with ``#`` are skipped; a first non-comment row that is
     not numeric is taken as a header. Every row must have the same number of finite values, none
     larger in magnitude than :data:`calgraph.estimation.files.MAX_ABS_VALUE`.
-    The file is streamed (:func:`calgraph.estimation.files.iter_lines`): rows are packed into float
-    arrays every few thousand, so memory stays near the size of the points (8 bytes per value),
-    and a line over :data:`calgraph.estimation.files.MAX_LINE_BYTES` is an error.
+    The file is streamed in blocks of lines (:func:`calgraph.estimation.files.iter_line_blocks`),
+    each packed into a float array, so memory stays near the size of the points (8 bytes per value);
+    a line over :data:`calgraph.estimation.files.MAX_LINE_BYTES` is an error.
 
     Raises
     ------
@@ -107,43 +103,52 @@ def load_points_csv(path: str | os.PathLike[str]) -> NDArray[np.float64]:
     """
     p = Path(path)
     chunks: list[NDArray[np.float64]] = []
-    rows: list[list[float]] = []
-    width = None
+    width: int | None = None
     header_allowed = True
-    for lineno, _, line in iter_lines(p, what="points file"):
-        assert line is not None
-        try:
-            cells = [c.strip() for c in next(csv.reader([line]), [])]
-        except csv.Error as exc:
-            raise InputError(f"not a CSV row: {exc}", path=p, line=lineno) from None
-        if not cells or all(c == "" for c in cells) or cells[0].startswith("#"):
-            continue
-        try:
-            values = [float(c) for c in cells]
-        except ValueError:
-            if header_allowed:
-                header_allowed = False
+    for first, lines in iter_line_blocks(p, what="points file"):
+        rows: list[list[float]] = []
+        linenos: list[int] = []
+        reader = csv.reader(lines)
+        while True:
+            try:
+                row = next(reader)
+            except StopIteration:
+                break
+            except csv.Error as exc:
+                raise InputError(f"not a CSV row: {exc}", path=p, line=first + reader.line_num - 1) from None
+            lineno = first + reader.line_num - 1
+            if not row or row[0].lstrip().startswith("#") or all(not c.strip() for c in row):
                 continue
-            shown = ",".join(cells)
+            try:
+                values = [float(c) for c in row]
+            except ValueError:
+                if header_allowed:
+                    header_allowed = False
+                    continue
+                shown = ",".join(c.strip() for c in row)
+                shown = shown if len(shown) <= 80 else shown[:77] + "..."
+                raise InputError(f"expected {width or 's'} numbers, got {shown!r}", path=p, line=lineno) from None
+            header_allowed = False
+            if width is None:
+                width = len(values)
+            elif len(values) != width:
+                raise InputError(f"expected {width} columns, got {len(values)}", path=p, line=lineno)
+            rows.append(values)
+            linenos.append(lineno)
+        if not rows:
+            continue
+        block = np.array(rows, dtype=float)
+        finite = np.isfinite(block).all(axis=1)
+        if not finite.all():
+            k = int(np.argmin(finite))
+            shown = ",".join(map(repr, rows[k]))
             shown = shown if len(shown) <= 80 else shown[:77] + "..."
-            raise InputError(f"expected {width or 's'} numbers, got {shown!r}", path=p, line=lineno) from None
-        header_allowed = False
-        if not all(math.isfinite(v) for v in values):
-            shown = ",".join(cells)
-            shown = shown if len(shown) <= 80 else shown[:77] + "..."
-            raise InputError(f"non-finite coordinate in {shown!r}", path=p, line=lineno)
-        if not all(abs(v) <= MAX_ABS_VALUE for v in values):
-            raise InputError(f"coordinate magnitude over the limit of {MAX_ABS_VALUE:g}", path=p, line=lineno)
-        if width is None:
-            width = len(values)
-        elif len(values) != width:
-            raise InputError(f"expected {width} columns, got {len(values)}", path=p, line=lineno)
-        rows.append(values)
-        if len(rows) >= _CSV_CHUNK_ROWS:
-            chunks.append(np.array(rows, dtype=float))
-            rows = []
-    if rows:
-        chunks.append(np.array(rows, dtype=float))
+            raise InputError(f"non-finite coordinate in {shown!r}", path=p, line=linenos[k])
+        small = (np.abs(block) <= MAX_ABS_VALUE).all(axis=1)
+        if not small.all():
+            k = int(np.argmin(small))
+            raise InputError(f"coordinate magnitude over the limit of {MAX_ABS_VALUE:g}", path=p, line=linenos[k])
+        chunks.append(block)
     if not chunks:
         raise InputError("no points in file", path=p)
     return chunks[0] if len(chunks) == 1 else np.concatenate(chunks)

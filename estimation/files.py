@@ -39,7 +39,9 @@ __all__ = [
     "MAX_LINE_BYTES",
     "check_keys",
     "check_nesting",
+    "check_output_path",
     "decode_text",
+    "iter_line_blocks",
     "iter_lines",
     "open_input",
     "key_path",
@@ -115,6 +117,56 @@ def open_input(path: str | os.PathLike[str], *, what: str = "file", field: str |
         f.close()
         raise InputError(f"is a directory; expected a {what}", path=_short(p), field=field)
     return f
+
+
+def iter_line_blocks(
+    path: str | os.PathLike[str],
+    *,
+    block_bytes: int = 1 << 20,
+    max_line_bytes: int = MAX_LINE_BYTES,
+    what: str = "file",
+    field: str | None = None,
+) -> Iterator[tuple[int, list[str]]]:
+    """Stream a UTF-8 text file in blocks of whole lines: ``(number of the block's first line, lines)``.
+
+    The fast form of :func:`iter_lines` for readers that parse many short lines (CSV): memory is
+    bounded by ``block_bytes + max_line_bytes``; a line longer than ``max_line_bytes`` and bytes that
+    are not UTF-8 are an :class:`InputError` naming the file and line. Line endings are removed; a
+    last line without a newline is included.
+    """
+    p = Path(path)
+    with open_input(p, what=what, field=field) as f:
+        first, offset, rest = 1, 0, b""
+        while True:
+            try:
+                chunk = f.read(block_bytes)
+            except OSError as exc:
+                raise InputError(
+                    f"cannot read the {what}: {exc.strerror or exc}", path=_short(p), field=field
+                ) from None
+            buf = rest + chunk
+            cut = buf.rfind(b"\n") + 1 if chunk else len(buf)
+            block, rest = buf[:cut], buf[cut:]
+            if len(rest) > max_line_bytes:
+                raise InputError(
+                    f"line longer than the limit of {max_line_bytes} bytes",
+                    path=_short(p),
+                    line=first + block.count(b"\n"),
+                    field=field,
+                )
+            if block:
+                try:
+                    text = block.decode("utf-8")
+                except UnicodeDecodeError as exc:
+                    at = first + block.count(b"\n", 0, exc.start)
+                    decode_text(block, path=p, line=at, field=field, offset=offset)
+                    raise  # pragma: no cover - decode_text raised
+                lines = text.splitlines()
+                yield first, lines
+                first += len(lines)
+                offset += len(block)
+            if not chunk:
+                return
 
 
 def iter_lines(
@@ -305,6 +357,44 @@ def write_error(
     return InputError(f"cannot write the {what}: {reason}", path=_short(Path(path)), field=field)
 
 
+def check_output_path(path: str | os.PathLike[str], *, field: str | None = None, what: str = "file") -> Path:
+    """Check, before a run does its work, that ``path`` can be written: its folder exists, is a folder
+    and is writable, ``path`` is not a folder and its name fits the file system. Returns the path.
+
+    An :class:`InputError` naming ``field`` otherwise (a full disk is found only when writing).
+    """
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    try:
+        if len(os.fsencode(p.name)) > _name_max(parent):
+            raise OSError(errno.ENAMETOOLONG, "File name too long")
+        if not parent.exists():
+            raise InputError(f"directory {_short(parent)!r} does not exist", path=_short(p), field=field)
+        if not parent.is_dir():
+            raise OSError(errno.ENOTDIR, "Not a directory")
+        if p.is_dir():
+            raise OSError(errno.EISDIR, "Is a directory")
+        if not os.access(parent, os.W_OK):
+            raise OSError(errno.EROFS if _read_only(parent) else errno.EACCES, "cannot write")
+    except OSError as exc:
+        raise write_error(exc, p, field=field, what=what) from None
+    return p
+
+
+def _name_max(folder: Path) -> int:
+    try:
+        return int(os.pathconf(folder if folder.is_dir() else ".", "PC_NAME_MAX"))
+    except (OSError, ValueError):
+        return 255
+
+
+def _read_only(folder: Path) -> bool:
+    try:
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
+
+
 def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, field: str | None = None) -> Path:
     """Write ``data`` (bytes, or text as UTF-8) to ``path`` atomically; returns the path.
 
@@ -367,11 +457,11 @@ def number_array(
     ``value`` must be a number or a rectangular nested list of numbers (``ndim`` levels if given);
     booleans, strings, nulls and objects are refused, as are NaN, inf, integers too large for a float
     and magnitudes over ``max_abs`` (None: no limit). Every refusal is an :class:`InputError` naming
-    the file, ``field`` and the index of the first bad entry (``field[2][1]``).
+    the file, ``field`` and the index of the first bad entry (``entry [2][1]: expected a number``).
     """
 
     def bad(message: str, where: str) -> InputError:
-        return InputError(message, path=path, line=line, field=f"{field or ''}{where}" or None)
+        return InputError(f"entry {where}: {message}" if where else message, path=path, line=line, field=field)
 
     shape: list[int] = []
     probe = value

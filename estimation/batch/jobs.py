@@ -46,6 +46,8 @@ def _resolve_function(job: str) -> Callable[..., Mapping[str, Any]] | None:
     return resolve_job(job)
 
 
+#: subcommand options that name a file the job writes: refused in a sweep spec
+OUTPUT_PARAMS = ("write", "save_range", "plot", "markdown", "out", "results")
 #: the job functions' keywords that are the run's plumbing, not task parameters
 _PLUMBING = ("state", "log", "progress", "on_iteration")
 #: the envelope ``calgraph NAME --json`` adds around a job's result
@@ -118,6 +120,13 @@ def _check_job(spec: SweepSpec, fn: Callable[..., Mapping[str, Any]] | None = No
     for k in names:
         if k == "seed":
             raise InputError("the seed comes from 'seeds', not from a parameter", path=spec.path, field=where[k])
+        if isinstance(fn, SubcommandTask) and k in OUTPUT_PARAMS:
+            raise InputError(
+                f"a sweep's tasks do not write files of their own ({k!r} would be written by every task); "
+                "each task's result goes to the results file",
+                path=spec.path,
+                field=where[k],
+            )
         if not takes_any and k not in sig.parameters:
             accepted = ", ".join(p for p in sig.parameters if p != "seed")
             raise InputError(

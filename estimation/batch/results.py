@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import decode_text, read_bytes
+from calgraph.estimation.files import iter_lines
 
 __all__ = ["read_results"]
 
@@ -21,48 +22,70 @@ def _no_constant(name: str) -> Any:
     raise _NotJson(name)
 
 
+#: longest record line read (bytes): records are small (lists over 16 entries are dropped), error texts short
+MAX_RECORD_BYTES = 16 << 20
+#: strings up to this length are shared between records (keys, parameter values, statuses)
+_SHARED_STR = 64
+
+
+def _object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys (and short string values) are interned: a sweep's records repeat the
+    same names, and sharing them keeps a parsed results file within about 3x its size."""
+    intern = sys.intern
+    return {intern(k): intern(v) if isinstance(v, str) and len(v) <= _SHARED_STR else v for k, v in pairs}
+
+
+_DECODER = json.JSONDecoder(object_pairs_hook=_object, parse_constant=lambda name: _no_constant(name))
+
+
 def _scan(path: Path) -> tuple[list[dict[str, Any]], int, bool]:
     """Complete records of a results file, the byte length they span, and whether a torn tail follows.
 
     Every record is written as one line ending in a newline, in one write; bytes after the last
-    newline are a line torn by a kill and are ignored. A bad line before that is an error.
+    newline are a line torn by a kill and are ignored. A bad line before that is an error. The file
+    is streamed line by line (:func:`calgraph.estimation.files.iter_lines`): memory holds the
+    records, never the file's text.
     """
     try:
         path.stat()
     except FileNotFoundError:
         return [], 0, False
     except OSError:
-        pass  # a name too long, a component that is a file, ...: read_bytes names the reason
-    lines = read_bytes(path, max_bytes=None, what="results file").split(b"\n")
+        pass  # a name too long, a component that is a file, ...: iter_lines names the reason
     records: list[dict[str, Any]] = []
     good_end = 0
-    for i, line in enumerate(lines[:-1]):
-        good_end += len(line) + 1
-        if not line.strip():
+    torn = False
+    for lineno, end, text in iter_lines(
+        path, max_line_bytes=MAX_RECORD_BYTES, what="results file", keep_torn_tail=False
+    ):
+        if text is None:
+            torn = True
+            break
+        good_end = end
+        if not text.strip():
             continue
-        text = decode_text(line, path=path, line=i + 1)
         try:
-            rec = json.loads(text, parse_constant=_no_constant)
+            rec = _DECODER.decode(text)
         except json.JSONDecodeError as exc:
-            raise InputError(f"corrupt record: {exc.msg}", path=path, line=i + 1) from exc
+            raise InputError(f"corrupt record: {exc.msg}", path=path, line=lineno) from exc
         except _NotJson as exc:
             raise InputError(
-                f"corrupt record: {exc} is not JSON (the writer never writes it)", path=path, line=i + 1
+                f"corrupt record: {exc} is not JSON (the writer never writes it)", path=path, line=lineno
             ) from None
         except (RecursionError, ValueError) as exc:  # nested too deeply; an integer of > 4300 digits
-            raise InputError(f"corrupt record: {type(exc).__name__}", path=path, line=i + 1) from None
+            raise InputError(f"corrupt record: {type(exc).__name__}", path=path, line=lineno) from None
         if not isinstance(rec, dict) or "task_id" not in rec:
-            raise InputError("not a batch record (no task_id)", path=path, line=i + 1)
+            raise InputError("not a batch record (no task_id)", path=path, line=lineno)
         if not isinstance(rec["task_id"], str):
             raise InputError(
                 f"not a batch record (task_id is a {type(rec['task_id']).__name__}, not a string)",
                 path=path,
-                line=i + 1,
+                line=lineno,
                 field="task_id",
             )
-        _check_record(rec, path, i + 1)
+        _check_record(rec, path, lineno)
         records.append(rec)
-    return records, good_end, bool(lines[-1])
+    return records, good_end, torn
 
 
 #: record field -> the JSON types it may hold (absent is allowed; see :func:`calgraph.estimation.batch.jobs.run_task`)

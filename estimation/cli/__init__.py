@@ -47,7 +47,7 @@ from calgraph.estimation.files import to_jsonable
 from calgraph.estimation.jobs.context import RunContext
 from calgraph.estimation.state.store import SharedState
 
-__all__ = ["main", "build_parser", "run_cli", "call_job", "JobContext", "COMMANDS"]
+__all__ = ["main", "build_parser", "run_cli", "call_job", "check_option_values", "JobContext", "COMMANDS"]
 
 #: subcommand -> module defining it. Order is the order in ``--help``.
 COMMANDS: dict[str, str] = {
@@ -112,6 +112,37 @@ def call_job(name: str, args: argparse.Namespace, ctx: RunContext, **extra: Any)
     params = inspect.signature(fn).parameters
     own = {k: v for k, v in vars(args).items() if k in params and k not in ("state", "log", "progress")}
     return fn(**own, state=ctx.state, log=ctx.log_fn, progress=ctx.progress_fn, **extra)
+
+
+def check_option_values(command: str, values: Iterable[tuple[str, str, Any]], *, path: str | None = None) -> None:
+    """Check values given to subcommand ``command``'s options outside its command line (a sweep spec's
+    ``params`` and every value of its ``axes``) as its parser would: choices, integers, numbers, switches.
+
+    ``values``: ``(field, option dest, value)``, e.g. ``("axes.optimizer[1]", "optimizer", "bogus")``.
+    Raises :class:`~calgraph.estimation.errors.InputError` naming ``path`` and the field; options
+    the parser does not know are left to the job's own checks.
+    """
+    from calgraph.estimation.errors import InputError
+
+    parser = build_parser({command: _load(command)}, command=command)
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    actions = {a.dest: a for a in sub.choices[command]._actions}
+    for fld, dest, value in values:
+        action = actions.get(dest)
+        if action is None or value is None:
+            continue
+        option = action.option_strings[0] if action.option_strings else dest
+        if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+            if not isinstance(value, bool):
+                raise InputError(f"{option} is a switch: expected true or false, got {value!r}", path=path, field=fld)
+            continue
+        if action.type is int and (isinstance(value, bool) or not isinstance(value, int)):
+            raise InputError(f"{option} expects an integer, got {value!r}", path=path, field=fld)
+        if action.type is float and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise InputError(f"{option} expects a number, got {value!r}", path=path, field=fld)
+        if action.choices is not None and value not in action.choices:
+            listed = ", ".join(map(repr, action.choices))
+            raise InputError(f"{option}: invalid choice {value!r} (choose from {listed})", path=path, field=fld)
 
 
 def _load(name: str) -> ModuleType:
@@ -266,15 +297,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CalgraphError as exc:
         return report.fail(str(exc), exc.exit_code, line=f"error: {exc}")
     except KeyboardInterrupt as exc:
-        if isinstance(exc, _Terminated):
-            return report.fail("terminated (SIGTERM)", 143)
-        return report.fail("interrupted", 130)
+        return _interrupted(report, exc)
     except BrokenPipeError:
         return _stdout_closed()
     except Exception as exc:
+        interrupt = _interrupt_behind(exc)
+        if interrupt is not None:  # e.g. Ctrl-C during a C extension's import: "ImportError: initialization failed"
+            return _interrupted(report, interrupt)
         traceback.print_exc(file=sys.stderr)
         detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         return report.fail(f"internal error (this is a bug, please report it): {detail}", 1)
+
+
+def _interrupted(report: _Report, exc: KeyboardInterrupt) -> int:
+    if isinstance(exc, _Terminated):
+        return report.fail("terminated (SIGTERM)", 143)
+    return report.fail("interrupted", 130)
+
+
+def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM that caused ``exc`` (an error raised while handling it), if any."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
 
 
 #: exit code when the reader of stdout (or stderr) went away, e.g. ``calgraph datasets list | head -1``:
@@ -417,9 +467,7 @@ def _abandon(sink: Any) -> None:
     finally:
         if getattr(sink, "server", None) is not None:
             sink.server.stop()
-        partial = getattr(sink, "_partial", None)
-        if partial is not None and partial.exists():
-            partial.unlink()
+        sink.discard()
         sink.closed = True
 
 

@@ -44,7 +44,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, ctx: JobContext) -> dict[str, Any]:
+    _check_values(args)
     return call_job("batch", args, ctx)
+
+
+def _check_values(args: argparse.Namespace) -> None:
+    """A sweep of a subcommand: every fixed parameter and every axis value checked as its parser would,
+    before anything runs (the job itself checks only the values of the tasks it runs)."""
+    from calgraph.estimation.batch.spec import MAX_TASKS, load_spec
+    from calgraph.estimation.cli import COMMANDS, check_option_values
+
+    spec = load_spec(args.spec, max_tasks=args.max_tasks or MAX_TASKS)
+    if spec.job not in COMMANDS or spec.job in ("batch", "batch-summary"):
+        return
+    values = [(f"params.{k}", k, v) for k, v in spec.params.items()]
+    values += [(f"axes.{k}[{i}]", k, v) for k, vs in spec.axes.items() for i, v in enumerate(vs)]
+    check_option_values(spec.job, values, path=spec.path)
 
 
 def format_human(result: dict[str, Any]) -> str:

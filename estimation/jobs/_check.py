@@ -56,6 +56,17 @@ def text(value: Any, option: str, *, optional: bool = False) -> Any:
     return value
 
 
+def output(value: Any, option: str) -> Any:
+    """An optional output file name (None passes), checked writable before the run does its work."""
+    if value is None:
+        return None
+    text(value, option)
+    from calgraph.estimation.files import check_output_path
+
+    check_output_path(value, field=option)
+    return value
+
+
 def exclusive(first: str, given_first: bool, second: str, given_second: bool) -> None:
     """Two options that cannot be given together (argparse's mutually exclusive group)."""
     if given_first and given_second:

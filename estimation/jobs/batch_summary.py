@@ -47,6 +47,8 @@ def batch_summary(
         (markdown, "--markdown"),
     ):
         _check.text(value, option, optional=True)
+    _check.output(plot, "--plot")
+    _check.output(markdown, "--markdown")
     _check.flag(linear, "--linear")
     _check.integer(seed, "--seed")
     records = sweeps.read_results(results)

@@ -155,10 +155,14 @@ def cluster(
         result.update(centers=model.cluster_centers_, peaks=model.potentials_, ra=ra)
     else:
         grid_nodes = _grid(grid, dim)
-        nodes = grid_nodes**dim if isinstance(grid_nodes, int) else int(np.prod(grid_nodes))
+        per_axis = [grid_nodes] * dim if isinstance(grid_nodes, int) else grid_nodes
+        log10_nodes = sum(math.log10(g) for g in per_axis)  # no huge integer for a point of 10^4 columns
+        nodes = math.prod(per_axis) if log10_nodes < 15 else MAX_NODES + 1
         if nodes > MAX_NODES:
+            shown = str(nodes) if log10_nodes < 15 else f"about 10^{int(log10_nodes)}"
             raise InputError(
-                f"a grid of {nodes} nodes is too large in {dim}-D; use a smaller --grid or --method subtractive",
+                f"a grid of {shown} nodes is too large in {dim}-D (limit {MAX_NODES}); "
+                "use a smaller --grid or --method subtractive",
                 field="grid",
             )
         ctx.log(f"mountain method: {n} points, {dim}-D, {nodes} nodes, {mode} mode")

@@ -35,7 +35,7 @@ def demo(
     (per stage: key_result, error, time_s and its metrics) and ``table`` (rows of the summary).
     """
     _check.flag(small, "--small")
-    _check.text(plot, "--plot", optional=True)
+    _check.output(plot, "--plot")
     seed = _check.integer(seed, "--seed")
     ctx = RunContext.make(seed, state, log, progress)
     cfg = DemoConfig.small(seed) if small else replace(DemoConfig(), seed=seed)

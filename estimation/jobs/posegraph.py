@@ -283,7 +283,7 @@ def posegraph(
     robust_param = check_width(_check.number(robust_param, "--robust-param", optional=True), field="--robust-param")
     _check.choice(weights, WEIGHTS, "--weights", optional=True)
     max_iterations = _check.integer(max_iterations, "--max-iterations", minimum=0)
-    _check.text(write, "--write", optional=True)
+    _check.output(write, "--write")
     _check.flag(certify, "--certify")
     _check.flag(cross_check, "--cross-check")
     _check.text(ground_truth, "--ground-truth", optional=True)

@@ -210,7 +210,7 @@ def range_image(
     pyramid = _check.integer(pyramid, "--pyramid")
     noise_sigma = _check.number(noise_sigma, "--noise-sigma", optional=True)
     max_rel_std = _check.number(max_rel_std, "--max-rel-std")
-    _check.text(save_range, "--save-range", optional=True)
+    _check.output(save_range, "--save-range")
     seed = _check.integer(seed, "--seed")
     ctx = RunContext.make(seed, state, log, progress)
     if input:

@@ -8,9 +8,13 @@ Rerun blueprint.
 Timelines: ``step`` (sequence: station, iteration or frame index) on every
 write, and ``time`` (duration, simulated seconds) where the writer set one.
 
-A recording written to a file is first written to ``NAME.rrd.partial`` and
-renamed when the sink closes, so an interrupted run never leaves a
-half-written ``.rrd`` under the final name.
+A recording written to a file is first written to a temporary name unique to the run
+(``.NAME.rrd.PID.RANDOM.partial``, :func:`calgraph.estimation.files.temp_name`, so two runs writing
+the same file never share one) and renamed when the sink closes, only once Rerun's own check
+finds the file complete (its RRD footer, written last; a full disk leaves none). A write that
+fails (the folder missing, read-only or a file, a name too long, no space left) is an
+:class:`~calgraph.estimation.errors.InputError` naming ``--out``, and leaves neither the final nor
+the temporary file; so does an interrupted run (the CLI removes the temporary file).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from calgraph.estimation.errors import InputError
+from calgraph.estimation.files import temp_name, write_error
 from calgraph.estimation.geometry import quat_wxyz_from_matrix
 from calgraph.estimation.state.layout import View
 from calgraph.estimation.state.store import (
@@ -191,17 +196,67 @@ class RerunSink:
             raise TypeError(f"no Rerun mapping for {type(r).__name__}")
 
     def close(self) -> None:
-        """Flush and finalise; a file recording is renamed to its final name only now."""
+        """Flush and finalise; a file recording is checked complete and renamed to its final name only now.
+
+        Raises :class:`InputError` (field ``--out``) when the file is incomplete (no RRD footer: the
+        disk filled up, the file was removed under us) or cannot be renamed; the temporary file is
+        removed then, and no file has the final name.
+        """
         if self.closed:
             return
         self.closed = True
+        flush_error: Exception | None = None
         try:
+            if self._partial is not None:
+                try:
+                    self.rec.flush(timeout_sec=60.0)
+                except RuntimeError as exc:  # "File-writer thread shut down prematurely": a write failed
+                    flush_error = exc
             self.rec.disconnect()
         finally:
             if self.server is not None:
                 self.server.stop()
-        if self._partial is not None and self._final is not None:
+        if self._partial is None or self._final is None:
+            return
+        try:
+            _check_complete(self._partial, self._final, flush_error)
             os.replace(self._partial, self._final)
+        except OSError as exc:
+            self.discard()
+            raise write_error(exc, self._final, field="--out", what="recording") from None
+        except BaseException:
+            self.discard()
+            raise
+
+    def discard(self) -> None:
+        """Remove the temporary file of a recording that will not get its final name (if it exists)."""
+        if self._partial is not None:
+            try:
+                self._partial.unlink()
+            except FileNotFoundError:
+                pass
+
+
+def _check_complete(partial: Path, final: Path, flush_error: Exception | None) -> None:
+    """Raise :class:`InputError` unless ``partial`` is a complete recording (Rerun finds its RRD footer)."""
+    import rerun_bindings
+
+    try:
+        complete = partial.is_file() and bool(rerun_bindings.check_for_rrd_footer(str(partial)))
+    except Exception:  # the reader refused the file: it is not a complete recording
+        complete = False
+    if complete:  # the footer is written last, after every chunk: its presence means nothing was lost
+        return
+    reason = "the file is incomplete (no RRD footer)"
+    try:
+        st = os.statvfs(partial.parent)
+        if st.f_bavail == 0 or (flush_error is not None and st.f_bavail * st.f_frsize < 1 << 20):
+            reason = "no space left on the device; the recording is incomplete"
+    except OSError:
+        pass
+    if flush_error is not None and "no space" not in reason:
+        reason = f"{reason}: {flush_error}"
+    raise InputError(f"cannot write the recording: {reason}", path=str(final), field="--out")
 
 
 def _rerun_executable() -> str:
@@ -353,7 +408,8 @@ def open_recording(
     job
         The job's name; the application id is ``calgraph_<job>``.
     out
-        File to write (``.rrd``). Written as ``out + ".partial"`` and renamed on close.
+        File to write (``.rrd``). Written under a temporary name unique to the run, checked complete
+        and renamed on close (see the module docstring).
     spawn
         Open a native viewer instead of writing a file.
     serve
@@ -378,12 +434,31 @@ def open_recording(
         out = f"{job}.rrd"
     final = Path(out)
     if final.suffix != ".rrd":
-        raise InputError(f"recording file must end in .rrd, got {final.name!r}", field="--out")
-    if not final.parent.exists():
-        raise InputError(f"directory {str(final.parent)!r} does not exist", field="--out")
-    partial = final.with_name(final.name + ".partial")
-    rec.save(partial, default_blueprint=blueprint)
-    return RerunSink(rec, partial_path=partial, final_path=final)
+        raise InputError(f"recording file must end in .rrd, got {final.name[:80]!r}", field="--out")
+    try:
+        parent = final.parent if str(final.parent) else Path(".")
+        if not parent.exists():
+            raise InputError(f"directory {str(parent)[:200]!r} does not exist", field="--out")
+        if not parent.is_dir():
+            raise InputError(f"{str(parent)[:200]!r} is not a directory", field="--out")
+        if final.is_dir():
+            raise InputError(f"{str(final)[:200]!r} is a directory; expected a file name ending in .rrd", field="--out")
+        # Create the temporary file ourselves (exclusively: it is this run's), so that an unwritable
+        # folder is an error now, before the run, with the OS's reason.
+        partial = temp_name(final)
+        os.close(os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+    except OSError as exc:
+        raise write_error(exc, final, field="--out", what="recording") from None
+    sink = RerunSink(rec, partial_path=partial, final_path=final)
+    try:
+        rec.save(partial, default_blueprint=blueprint)
+    except BaseException as exc:
+        sink.closed = True
+        sink.discard()
+        if isinstance(exc, RuntimeError):  # "Failed to create file: ..."
+            raise InputError(f"cannot write the recording: {exc}", path=str(final), field="--out") from None
+        raise
+    return sink
 
 
 def read_entity_rows(path: str | os.PathLike[str]) -> dict[str, int]:

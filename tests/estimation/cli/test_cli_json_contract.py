@@ -91,13 +91,13 @@ def test_help_and_version_still_exit_0_on_stdout(cli):
 def test_clean_errors_keep_their_exit_code(cli, tmp_path, as_json):
     r = cli("range", "--input", "nope.npz", *(["--json"] if as_json else []))
     _check(r, code=2, command="range", says="nope.npz", as_json=as_json)
-    assert not list(tmp_path.glob("range.rrd*"))
+    assert not list(tmp_path.glob("*range.rrd*"))
 
 
 def _raising(exc: BaseException) -> Any:
     def run(args: Any, ctx: Any) -> dict[str, Any]:
         ctx.log("started")  # the recording is open by now: its partial file exists
-        assert (Path.cwd() / "range.rrd.partial").exists()
+        assert list(Path.cwd().glob(".range.rrd.*.partial"))
         raise exc
 
     return run
@@ -110,7 +110,7 @@ def test_internal_error_prints_traceback_and_says_it_is_a_bug(cli, tmp_path, mon
     says = "internal error (this is a bug, please report it): ZeroDivisionError: float division by zero"
     _check(r, code=1, command="range", says=says, as_json=as_json)
     assert "Traceback (most recent call last)" in r.stderr and "raise exc" in r.stderr
-    assert not list(tmp_path.glob("range.rrd*")), list(tmp_path.iterdir())
+    assert not list(tmp_path.glob("*range.rrd*")), list(tmp_path.iterdir())
 
 
 def test_internal_error_without_message_names_its_type(cli, monkeypatch):
@@ -133,7 +133,7 @@ def test_keyboard_interrupt_exits_130_and_removes_the_partial_recording(cli, tmp
     r = cli("range", *(["--json"] if as_json else []))
     _check(r, code=130, command="range", says="interrupted", as_json=as_json)
     assert "Traceback" not in r.stderr
-    assert not list(tmp_path.glob("range.rrd*"))
+    assert not list(tmp_path.glob("*range.rrd*"))
 
 
 @pytest.mark.parametrize("as_json", [False, True], ids=["text", "json"])
@@ -154,7 +154,7 @@ def test_sigterm_in_process_exits_143_and_restores_the_handler(cli, tmp_path, mo
     finally:
         signal.signal(signal.SIGTERM, previous)
     _check(r, code=143, command="range", says="terminated (SIGTERM)", as_json=as_json)
-    assert not list(tmp_path.glob("range.rrd*"))
+    assert not list(tmp_path.glob("*range.rrd*"))
 
 
 def test_an_ignored_sigterm_stays_ignored(cli, monkeypatch):
@@ -189,9 +189,10 @@ def test_a_failure_after_the_result_prints_no_second_object(cli, monkeypatch):
     )
 
 
-def _wait_for(path: Path, proc: subprocess.Popen[str], timeout_s: float) -> None:
+def _wait_for(folder: Path, pattern: str, proc: subprocess.Popen[str], timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
-    while not path.exists():
+    path = folder / pattern
+    while not list(folder.glob(pattern)):
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline, f"{path} did not appear"
         time.sleep(0.05)
@@ -219,7 +220,7 @@ def test_signals_stop_a_real_run_cleanly(tmp_path, sig, code, says, as_json):
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
-        _wait_for(tmp_path / "range.rrd.partial", proc, 60)
+        _wait_for(tmp_path, ".range.rrd.*.partial", proc, 60)
         time.sleep(1.0)  # into the rendering
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)

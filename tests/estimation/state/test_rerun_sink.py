@@ -19,7 +19,7 @@ def test_recording_round_trips_through_rerun_reader(tmp_path):
     state.text("summary", "# done")
     assert not out.exists(), "the final name appears only when the sink closes"
     state.close()
-    assert out.exists() and not (tmp_path / "run.rrd.partial").exists()
+    assert out.exists() and not list(tmp_path.glob("*.partial"))
     rows = read_entity_rows(out)
     assert rows["/posegraph/cost"] == 7
     assert rows["/world/map/points"] == 1

@@ -1,0 +1,2 @@
+job: posegraph
+params: {args: ['--write', out.g2o]}

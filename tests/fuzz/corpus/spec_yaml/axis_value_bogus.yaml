@@ -1,0 +1,3 @@
+job: cluster
+axes:
+  method: [mountain, bogus]

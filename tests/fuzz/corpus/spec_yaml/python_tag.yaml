@@ -1,0 +1,1 @@
+job: !!python/object/apply:os.system ['true']

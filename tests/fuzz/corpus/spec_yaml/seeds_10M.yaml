@@ -1,0 +1,2 @@
+job: cluster
+seeds: {start: 0, count: 10000000}

@@ -1,0 +1,2 @@
+job: posegraph
+params: {write: out.g2o}
