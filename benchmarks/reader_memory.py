@@ -149,9 +149,8 @@ def main() -> None:
     print("| reader | input MB | items | peak RSS MB | growth MB | growth / input | time s |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for label, size, n, peak, growth, t in rows:
-        print(
-            f"| {label} | {size / 1e6:.0f} | {n} | {peak / 1e6:.0f} | {growth / 1e6:.0f} | {growth / size:.2f}x | {t:.1f} |"
-        )
+        mb = f"{size / 1e6:.0f} | {n} | {peak / 1e6:.0f} | {growth / 1e6:.0f}"
+        print(f"| {label} | {mb} | {growth / size:.2f}x | {t:.1f} |")
 
 
 if __name__ == "__main__":
