@@ -469,6 +469,7 @@ def _abandon(sink: Any) -> None:
             sink.server.stop()
         sink.discard()
         sink.closed = True
+        sink.release()
 
 
 #: result keys that name a file the run wrote (a CLI module's ``OUTPUTS`` adds its own)

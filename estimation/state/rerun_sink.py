@@ -111,7 +111,7 @@ class RerunSink:
         final_path: Path | None = None,
         server: WebServer | None = None,
     ):
-        self.rec = rec
+        self.rec: Any = rec
         self._partial = partial_path
         self._final = final_path
         self.server = server
@@ -216,6 +216,7 @@ class RerunSink:
         finally:
             if self.server is not None:
                 self.server.stop()
+            self.release()
         if self._partial is None or self._final is None:
             return
         try:
@@ -227,6 +228,16 @@ class RerunSink:
         except BaseException:
             self.discard()
             raise
+
+    def release(self) -> None:
+        """Drop the (disconnected) stream and let the SDK end its threads: Rerun 0.41 joins a closed
+        stream's batcher and writer threads only when told to clean up orphaned recordings, so a
+        process that records many runs (the fuzz suite) kept four threads per run; two remain (the
+        stream of the default blueprint, which the SDK holds itself)."""
+        import rerun_bindings
+
+        self.rec = None
+        rerun_bindings.flush_and_cleanup_orphaned_recordings()
 
     def discard(self) -> None:
         """Remove the temporary file of a recording that will not get its final name (if it exists)."""
