@@ -38,6 +38,7 @@ class Section:
     write: Callable[[Path, int], None]
     setup: str
     read: str
+    peer_name: str
     peer_setup: str
     peer: str
 
@@ -87,6 +88,7 @@ SECTIONS: dict[str, Section] = {
         _write_csv,
         "from calgraph.datasets.cluster_synth import load_points_csv",
         "out = load_points_csv(PATH)",
+        "numpy.loadtxt",
         "import numpy as np",
         "out = np.loadtxt(PATH, delimiter=',', skiprows=1)",
     ),
@@ -95,6 +97,7 @@ SECTIONS: dict[str, Section] = {
         _write_jsonl,
         "from calgraph.estimation.batch import read_results",
         "out = read_results(PATH)",
+        "json.loads per line",
         "import json",
         "out = [json.loads(line) for line in open(PATH).readlines()]",
     ),
@@ -137,7 +140,7 @@ def main() -> None:
             size = path.stat().st_size
             for label, setup, read in [
                 (f"calgraph {name}", sec.setup, sec.read),
-                *([] if args.no_peer else [(f"peer: {sec.peer.split('=')[1].strip()[:40]}", sec.peer_setup, sec.peer)]),
+                *([] if args.no_peer else [(f"peer: {sec.peer_name}", sec.peer_setup, sec.peer)]),
             ]:
                 runs = [_measure(setup, read, path) for _ in range(args.repeats)]
                 growth = statistics.median(a - b for b, a, _, _ in runs)
