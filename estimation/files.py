@@ -161,7 +161,10 @@ def iter_line_blocks(
                     at = first + block.count(b"\n", 0, exc.start)
                     decode_text(block, path=p, line=at, field=field, offset=offset)
                     raise  # pragma: no cover - decode_text raised
-                lines = text.splitlines()
+                lines = text.split("\n")  # "\n" only: line numbers are those of the file
+                if lines[-1] == "":
+                    lines.pop()
+                lines = [line[:-1] if line.endswith("\r") else line for line in lines]
                 yield first, lines
                 first += len(lines)
                 offset += len(block)
@@ -207,7 +210,8 @@ def iter_lines(
                 yield lineno, offset, None
                 return
             text = decode_text(raw, path=p, line=lineno, field=field, offset=offset - len(raw))
-            yield lineno, offset, text.rstrip("\r\n")
+            text = text[:-1] if text.endswith("\n") else text
+            yield lineno, offset, text[:-1] if text.endswith("\r") else text
 
 
 def decode_text(

@@ -36,3 +36,118 @@ def test_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
 def test_missing_directory_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="does not exist"):
         write_atomic(tmp_path / "nope" / "x.txt", "x", field="--write")
+
+
+# --- streaming readers and the number check (issue 16) ---------------------------------------------
+
+import math  # noqa: E402
+
+import numpy as np  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from calgraph.estimation.files import (  # noqa: E402
+    MAX_ABS_VALUE,
+    check_output_path,
+    iter_line_blocks,
+    iter_lines,
+    number_array,
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    lines=st.lists(st.text(alphabet="ab,1.é\r", max_size=30), max_size=40),
+    end=st.booleans(),
+    block=st.integers(1, 64),
+)
+def test_line_blocks_and_lines_agree_with_splitlines(tmp_path_factory, lines, end, block):
+    """Whatever the block size, the lines and their numbers are those of str.splitlines on the whole text."""
+    text = "\n".join(lines) + ("\n" if end and lines else "")
+    p = tmp_path_factory.mktemp("l") / "f.txt"
+    p.write_bytes(text.encode())
+    want = text.split("\n")
+    if want[-1] == "":
+        want.pop()  # after the last newline, or an empty file
+    want = [w.removesuffix("\r") for w in want]
+    got: list[str] = []
+    for first, ls in iter_line_blocks(p, block_bytes=block, max_line_bytes=10_000):
+        assert first == len(got) + 1
+        got += ls
+    assert got == want
+    streamed = list(iter_lines(p, max_line_bytes=10_000))
+    assert [n for n, _, _ in streamed] == list(range(1, len(want) + 1))
+    assert [t for _, _, t in streamed] == want
+    assert streamed[-1][1] == len(text.encode()) if streamed else True
+
+
+def test_a_long_line_names_its_line(tmp_path):
+    p = tmp_path / "f.csv"
+    p.write_bytes(b"1,2\n3,4\n" + b"5," * 600 + b"\n7,8\n")
+    for read in (
+        lambda: list(iter_line_blocks(p, block_bytes=64, max_line_bytes=1000)),
+        lambda: list(iter_lines(p, max_line_bytes=1000)),
+    ):
+        with pytest.raises(InputError, match="line longer than the limit of 1000 bytes") as e:
+            read()
+        assert e.value.line == 3
+
+
+def test_bad_utf8_names_its_line_and_file_offset(tmp_path):
+    p = tmp_path / "f.txt"
+    p.write_bytes(b"ok\nfine\nbad \xff here\n")
+    for read in (lambda: list(iter_line_blocks(p, block_bytes=4)), lambda: list(iter_lines(p))):
+        with pytest.raises(InputError, match="byte 0xff at offset 12") as e:
+            read()
+        assert e.value.line == 3
+
+
+def test_a_torn_tail_is_reported_when_asked(tmp_path):
+    p = tmp_path / "r.jsonl"
+    p.write_bytes(b'{"a": 1}\n{"b": 2}\n{"c"')
+    got = list(iter_lines(p, keep_torn_tail=False))
+    assert got == [(1, 9, '{"a": 1}'), (2, 18, '{"b": 2}'), (3, 22, None)]
+
+
+@pytest.mark.parametrize(
+    ("value", "ndim", "says"),
+    [
+        ([[1, 2], [3]], 2, "entry [1]: ragged"),
+        ([[1, "a"]], 2, 'entry [0][1]: expected a number, got "a"'),
+        ([1, True], 1, "entry [1]: expected a number, got True"),
+        ([1, None], 1, "entry [1]: expected a number, got null"),
+        ([1, 10**400], 1, "entry [1]: magnitude over the limit of 1e+12, got an integer of 401 digits"),
+        ([1e308], 1, "entry [0]: magnitude over the limit"),
+        ([math.nan], 1, "entry [0]: expected a finite number, got nan"),
+        ("identity", 2, "expected 2 level(s) of lists of numbers, got a string"),
+        ([1, 2], 2, "expected 2 level(s) of lists of numbers, got 1 level(s)"),
+        ({"x": 1}, 1, "got a object"),
+    ],
+)
+def test_number_array_refuses_before_numpy(value, ndim, says):
+    with pytest.raises(InputError) as e:
+        number_array(value, ndim=ndim, path="f.json", field="points")
+    assert says.replace("a object", "an object") in str(e.value).replace("a object", "an object")
+    assert e.value.field == "points" and e.value.path == "f.json"
+
+
+def test_number_array_passes_good_values_unchanged():
+    a = number_array([[1, 2.5], [-MAX_ABS_VALUE, 0]], ndim=2)
+    np.testing.assert_array_equal(a, np.array([[1, 2.5], [-MAX_ABS_VALUE, 0]]))
+    assert number_array(3, ndim=0).shape == ()
+    assert number_array([], ndim=1).shape == (0,)
+
+
+def test_check_output_path(tmp_path):
+    (tmp_path / "f").write_text("x")
+    (tmp_path / "d").mkdir()
+    assert check_output_path(tmp_path / "ok.txt") == tmp_path / "ok.txt"
+    for bad, says in [
+        (tmp_path / "f" / "x.txt", "not a directory"),
+        (tmp_path / "d", "is a directory"),
+        (tmp_path / ("n" * 256), "file name too long"),
+        (tmp_path / "nope" / "x.txt", "does not exist"),
+    ]:
+        with pytest.raises(InputError, match=says) as e:
+            check_output_path(bad, field="--write")
+        assert e.value.field == "--write"
