@@ -54,15 +54,27 @@ def _load(input: str | None, dataset: str | None, format: str) -> PoseGraph:
     return g
 
 
+#: largest information entry accepted: far above any real file's (sigma 1e-50), yet products of two
+#: stay finite in the solver (1e308 overflowed in the Shonan initialisation's noise model)
+_MAX_INFORMATION = 1e100
+
+
 def _check_magnitudes(g: PoseGraph, path: str) -> PoseGraph:
     """Refuse pose and measurement values over :data:`~calgraph.estimation.files.MAX_ABS_VALUE` (e.g. 1e308,
-    which gtsam turns into a non-finite cost), naming the vertex or the edge's line."""
+    which gtsam turns into a non-finite cost) and information entries over ``_MAX_INFORMATION``,
+    naming the vertex or the edge's line."""
     from calgraph.estimation.files import MAX_ABS_VALUE
 
     for v, x in g.poses.items():
         if np.any(np.abs(x) > MAX_ABS_VALUE):
             raise InputError(f"vertex {v}: a pose value over the limit of {MAX_ABS_VALUE:g}", path=path)
     for e in g.edges:
+        if np.any(np.abs(e.information) > _MAX_INFORMATION):
+            raise InputError(
+                f"edge {e.i}-{e.j}: an information value over the limit of {_MAX_INFORMATION:g}",
+                path=path,
+                line=e.line or None,
+            )
         if np.any(np.abs(e.measurement) > MAX_ABS_VALUE):
             raise InputError(
                 f"edge {e.i}-{e.j}: a measurement value over the limit of {MAX_ABS_VALUE:g}",

@@ -91,6 +91,7 @@ def main() -> None:
     _put("g2o", "strings_for_numbers.g2o", "\n".join([*g2o[:2], "VERTEX_SE2 9 wide 0 0", *g2o[2:]]) + "\n")
     _put("g2o", "int_400_digits.g2o", "\n".join([*g2o, f"VERTEX_SE2 {'9' * 400} 0 0 0"]) + "\n")
     _put("g2o", "edge_truncated.g2o", "\n".join([*g2o, "EDGE_SE2 0 1 0.5"]) + "\n")
+    _put("g2o", "information_1e308.g2o", "\n".join([*g2o, "EDGE_SE2 2 0 0.1 0 0 1e308 0 0 1 0 1"]) + "\n")
 
     with np.load(VALID / "flow.npz") as z:
         flow = {k: z[k] for k in z.files}

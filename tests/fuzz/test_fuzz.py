@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+import hostile as H  # tests/fuzz/hostile.py (pytest puts this folder on sys.path, like tests/handeye_sim.py)
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from calgraph.estimation.errors import InputError
-from tests.fuzz import hostile as H
 
 ROOT = Path(__file__).resolve().parents[2]
 QUICK = settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck), database=None)
