@@ -469,7 +469,7 @@ def _abandon(sink: Any) -> None:
             sink.server.stop()
         sink.discard()
         sink.closed = True
-        sink.release()
+        sink.release(cleanup=False)  # a failed run: no SDK clean-up, which could wait on a failed writer
 
 
 #: result keys that name a file the run wrote (a CLI module's ``OUTPUTS`` adds its own)

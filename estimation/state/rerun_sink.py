@@ -216,12 +216,13 @@ class RerunSink:
         finally:
             if self.server is not None:
                 self.server.stop()
-            self.release()
+            self.release(cleanup=False)
         if self._partial is None or self._final is None:
             return
         try:
             _check_complete(self._partial, self._final, flush_error)
             os.replace(self._partial, self._final)
+            _end_orphaned_threads()  # only now: the file writer finished, its footer is there
         except OSError as exc:
             self.discard()
             raise write_error(exc, self._final, field="--out", what="recording") from None
@@ -229,15 +230,16 @@ class RerunSink:
             self.discard()
             raise
 
-    def release(self) -> None:
-        """Drop the (disconnected) stream and let the SDK end its threads: Rerun 0.41 joins a closed
-        stream's batcher and writer threads only when told to clean up orphaned recordings, so a
-        process that records many runs (the fuzz suite) kept four threads per run; two remain (the
-        stream of the default blueprint, which the SDK holds itself)."""
-        import rerun_bindings
-
+    def release(self, *, cleanup: bool = True) -> None:
+        """Drop the (disconnected) stream and, with ``cleanup``, let the SDK end its threads: Rerun 0.41
+        joins a closed stream's batcher and writer threads only when told to clean up orphaned
+        recordings, so a process that records many runs (the fuzz suite) kept four threads per run;
+        two remain (the stream of the default blueprint, which the SDK holds itself). No clean-up
+        after a failed write: the SDK's clean-up flushes without a timeout and would wait forever
+        on the dead file writer (a full disk)."""
         self.rec = None
-        rerun_bindings.flush_and_cleanup_orphaned_recordings()
+        if cleanup:
+            _end_orphaned_threads()
 
     def discard(self) -> None:
         """Remove the temporary file of a recording that will not get its final name (if it exists)."""
@@ -246,6 +248,13 @@ class RerunSink:
                 self._partial.unlink()
             except FileNotFoundError:
                 pass
+
+
+def _end_orphaned_threads() -> None:
+    """The SDK's clean-up of recordings nothing references (their batcher and writer threads end)."""
+    import rerun_bindings
+
+    rerun_bindings.flush_and_cleanup_orphaned_recordings()
 
 
 def _check_complete(partial: Path, final: Path, flush_error: Exception | None) -> None:
