@@ -428,7 +428,8 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     city_like: tuple[list[str], list[int]] = ([], [])  # 11-field EDGE2 lines that fit both layouts
     dims: dict[int, tuple[str, int]] = {}  # dimension -> (first tag, line) that implies it
     identity6 = " " + " ".join(map(str, np.eye(6)[_IU6].astype(int).tolist()))
-    for ln, line in iter_lines(p):
+    for ln, _, text in iter_lines(p):
+        line = text or ""  # None only for a torn tail with keep_torn_tail=False
         s = line.strip()
         if not s:
             continue

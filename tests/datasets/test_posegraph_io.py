@@ -313,7 +313,8 @@ def test_unreadable_files_are_named_input_errors(tmp_path):
     with pytest.raises(InputError, match="file not found"):
         read_g2o(tmp_path / "nope.g2o")
     (tmp_path / "bin.g2o").write_bytes(GOOD2.encode() + b"\xff\xfe\x00")
-    with pytest.raises(InputError, match=r"not UTF-8 text \(byte 0xff at offset 0\)") as exc:
+    offset = len(GOOD2.encode())  # the byte's offset in the file
+    with pytest.raises(InputError, match=rf"not UTF-8 text \(byte 0xff at offset {offset}\)") as exc:
         read_g2o(tmp_path / "bin.g2o")  # read as a stream: the line is named
     assert exc.value.line == 4
 
