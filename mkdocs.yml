@@ -20,6 +20,7 @@ nav:
       - Batch runs: batch.md
       - Hand/eye from images: handeye_images.md
       - Next hand/eye stations: handeye_plan.md
+      - Hostile input and faults: robustness.md
       - Benchmarks: benchmarks.md
   - API reference:
       - The calgraph package: api/index.md
