@@ -75,8 +75,6 @@ def find_outlier_stations(
     robust_k: float | None = None,
 ) -> list[OutlierStation]:
     """Stations whose residual the solution does not explain (see the module docstring), worst first."""
-    from scipy.stats import chi2 as chi2_dist  # here: scipy.stats is slow to import
-
     chi2 = np.array([r["chi2"] for r in station_residuals], dtype=float)
     dof = np.asarray(dofs, dtype=float)
     per = chi2 / np.maximum(dof, 1.0)
@@ -87,7 +85,10 @@ def find_outlier_stations(
     cand = np.flatnonzero(per > ratio * med)  # the quantile (slow in scipy) only for these, in one call
     if cand.size == 0:
         return out
-    quant = dict(zip(cand.tolist(), (np.asarray(chi2_dist.ppf(p, dof[cand])) * med).tolist(), strict=True))
+    # scipy.special's inverse survival function (scipy.stats costs 0.6 s to import, paid by every batch worker)
+    from scipy.special import chdtri
+
+    quant = dict(zip(cand.tolist(), (np.asarray(chdtri(dof[cand], 1.0 - p)) * med).tolist(), strict=True))
     for i in cand[np.argsort(-per[cand])]:
         q = quant[int(i)]
         if chi2[i] > q:
