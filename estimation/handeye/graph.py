@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gtsam
@@ -109,8 +109,6 @@ def initial_guess(
     ``check=False`` skips re-validating data that :func:`calibrate` has already checked.
     """
     if residual != "pose":
-        from dataclasses import replace
-
         data = replace(data, T_cam_target=camera_poses_from_points(data, residual))
     return solve_linear(data, method, check=check or residual != "pose")
 
@@ -485,27 +483,102 @@ def calibrate(
     obs = analyse_observability(data, X0, Y0, residual) if check_observability else None
     if method != "graph":
         # a closed form has no likelihood of its own: no covariance is claimed for it
-        rows = station_residuals(data, X0, Y0, residual)
-        return HandEyeResult(
-            X=X0,
-            Y=Y0,
-            method=method,
+        solved = _Solved(X=X0, Y=Y0)
+    elif schur_ok and solver != "gtsam":
+        solved = _solve_schur(
+            data, X0, Y0, errors_in_variables, hand_covariances, max_iterations, covariance, on_iteration
+        )
+    else:
+        solved = _solve_gtsam(
+            data,
+            X0,
+            Y0,
             residual=residual,
-            setup=data.setup,
-            station_residuals=rows,
-            X_init=X0,
-            Y_init=Y0,
-            observability=obs,
-            time_s=time.perf_counter() - t0,
-            corner_residuals=corner_residuals(data, X0, Y0, residual),
-            outliers=find_outlier_stations(rows, station_dofs(data, residual), names=station_names),
+            robust=robust,
+            robust_k=robust_k,
+            errors_in_variables=errors_in_variables,
+            hand_covariances=hand_covariances,
+            refine_intrinsics=refine_intrinsics,
+            intrinsics_sigmas=intrinsics_sigmas,
+            optimizer=optimizer,
+            max_iterations=max_iterations,
+            covariance=covariance,
+            on_iteration=on_iteration,
         )
-    if schur_ok and solver != "gtsam":
-        res = _calibrate_schur(
-            data, X0, Y0, obs, t0, errors_in_variables, hand_covariances, max_iterations, covariance, on_iteration
-        )
-        res.outliers = find_outlier_stations(res.station_residuals, station_dofs(data, "pose"), names=station_names)
-        return res
+    # residuals with the solution's own intrinsics (the refined ones with refine_intrinsics)
+    model = data if solved.K is None else replace(data, K=solved.K, dist=solved.dist)
+    rows = station_residuals(model, solved.X, solved.Y, residual, solved.hands)
+    return HandEyeResult(
+        X=solved.X,
+        Y=solved.Y,
+        method=method,
+        residual=residual,
+        setup=data.setup,
+        cov_X=solved.cov_X,
+        cov_Y=solved.cov_Y,
+        iterations=solved.iterations,
+        initial_cost=solved.initial_cost,
+        final_cost=solved.final_cost,
+        costs=solved.costs,
+        station_residuals=rows,
+        T_base_hand=solved.hands,
+        X_init=X0,
+        Y_init=Y0,
+        observability=obs,
+        time_s=time.perf_counter() - t0,
+        solve_time_s=solved.solve_time_s,
+        K=solved.K,
+        dist=solved.dist,
+        cov_intrinsics=solved.cov_K,
+        corner_residuals=corner_residuals(model, solved.X, solved.Y, residual, solved.hands),
+        outliers=find_outlier_stations(
+            rows,
+            station_dofs(data, residual),
+            names=station_names,
+            robust=robust if method == "graph" else None,  # a closed form applies no kernel
+            robust_k=robust_k,
+        ),
+    )
+
+
+@dataclass
+class _Solved:
+    """What a solve found, before the residual summaries: the fields :func:`calibrate` fills in
+    :class:`HandEyeResult` (a closed form sets only ``X`` and ``Y``)."""
+
+    X: FloatArray
+    Y: FloatArray
+    cov_X: FloatArray | None = None
+    cov_Y: FloatArray | None = None
+    iterations: int = 0
+    initial_cost: float = float("nan")
+    final_cost: float = float("nan")
+    costs: list[float] = field(default_factory=list)
+    hands: FloatArray | None = None
+    solve_time_s: float = 0.0
+    K: FloatArray | None = None
+    dist: FloatArray | None = None
+    cov_K: FloatArray | None = None
+
+
+def _solve_gtsam(
+    data: HandEyeData,
+    X0: FloatArray,
+    Y0: FloatArray,
+    *,
+    residual: str,
+    robust: str | None,
+    robust_k: float | None,
+    errors_in_variables: bool,
+    hand_covariances: FloatArray | None,
+    refine_intrinsics: bool,
+    intrinsics_sigmas: FloatArray | None,
+    optimizer: str,
+    max_iterations: int,
+    covariance: bool,
+    on_iteration: Callable[[int, float, float], None] | None,
+) -> _Solved:
+    """:func:`calibrate`'s graph path through :func:`build_graph` and gtsam's optimiser."""
     graph, initial = build_graph(
         data,
         X0,
@@ -520,70 +593,39 @@ def calibrate(
     )
     sol = optimize(graph, initial, method=optimizer, max_iterations=max_iterations, on_iteration=on_iteration)
     v = sol.values
-    X = v.atPose3(X_KEY).matrix()
-    Y = v.atPose3(Y_KEY).matrix()
-    Hest = None
-    if errors_in_variables:
-        Hest = np.stack([v.atPose3(hand_key(i)).matrix() for i in range(data.n_stations)])
-    cov_X: FloatArray | None = None
-    cov_Y: FloatArray | None = None
-    cov_K: FloatArray | None = None
-    if covariance:
-        marg = gtsam.Marginals(graph, v)
-        cov_X = np.asarray(marg.marginalCovariance(X_KEY))
-        cov_Y = np.asarray(marg.marginalCovariance(Y_KEY))
-        if refine_intrinsics:
-            cov_K = np.asarray(marg.marginalCovariance(K_KEY))
-    K_est = dist_est = None
-    solved = data
-    if refine_intrinsics:
-        from dataclasses import replace
-
-        assert data.K is not None
-        K_est, dist_est = intrinsics_from_vector(v.atVector(K_KEY), data.K, data.dist)
-        solved = replace(data, K=K_est, dist=dist_est)
-    rows = station_residuals(solved, X, Y, residual, Hest)
-    return HandEyeResult(
-        X=X,
-        Y=Y,
-        method="graph",
-        residual=residual,
-        setup=data.setup,
-        cov_X=cov_X,
-        cov_Y=cov_Y,
+    out = _Solved(
+        X=v.atPose3(X_KEY).matrix(),
+        Y=v.atPose3(Y_KEY).matrix(),
         iterations=sol.iterations,
         initial_cost=sol.initial_error,
         final_cost=sol.final_error,
         costs=sol.costs,
-        station_residuals=rows,
-        T_base_hand=Hest,
-        X_init=X0,
-        Y_init=Y0,
-        observability=obs,
-        time_s=time.perf_counter() - t0,
         solve_time_s=sol.time_s,
-        K=K_est,
-        dist=dist_est,
-        cov_intrinsics=cov_K,
-        corner_residuals=corner_residuals(solved, X, Y, residual, Hest),
-        outliers=find_outlier_stations(
-            rows, station_dofs(data, residual), names=station_names, robust=robust, robust_k=robust_k
-        ),
     )
+    if errors_in_variables:
+        out.hands = np.stack([v.atPose3(hand_key(i)).matrix() for i in range(data.n_stations)])
+    if covariance:
+        marg = gtsam.Marginals(graph, v)
+        out.cov_X = np.asarray(marg.marginalCovariance(X_KEY))
+        out.cov_Y = np.asarray(marg.marginalCovariance(Y_KEY))
+        if refine_intrinsics:
+            out.cov_K = np.asarray(marg.marginalCovariance(K_KEY))
+    if refine_intrinsics:
+        assert data.K is not None
+        out.K, out.dist = intrinsics_from_vector(v.atVector(K_KEY), data.K, data.dist)
+    return out
 
 
-def _calibrate_schur(
+def _solve_schur(
     data: HandEyeData,
     X0: FloatArray,
     Y0: FloatArray,
-    obs: Observability | None,
-    t0: float,
     errors_in_variables: bool,
     hand_covariances: FloatArray | None,
     max_iterations: int,
     covariance: bool,
     on_iteration: Callable[[int, float, float], None] | None,
-) -> HandEyeResult:
+) -> _Solved:
     """:func:`calibrate`'s graph path for the pose residual, solved by :func:`solve_pose_graph`."""
     t1 = time.perf_counter()
     hand_covs = _check_hand_covariances(data, hand_covariances)
@@ -606,27 +648,16 @@ def _calibrate_schur(
         on_iteration=on_iteration,
         covariance=covariance,
     )
-    solve_time = time.perf_counter() - t1
-    cov_X = cov_Y = None
-    if sol.cov_XY is not None:
-        cov_X, cov_Y = sol.cov_XY[:6, :6].copy(), sol.cov_XY[6:, 6:].copy()
-    return HandEyeResult(
+    out = _Solved(
         X=sol.X,
         Y=sol.Y,
-        method="graph",
-        residual="pose",
-        setup=data.setup,
-        cov_X=cov_X,
-        cov_Y=cov_Y,
         iterations=sol.iterations,
         initial_cost=sol.initial_error,
         final_cost=sol.final_error,
         costs=sol.costs,
-        station_residuals=station_residuals(data, sol.X, sol.Y, "pose", sol.H),
-        T_base_hand=sol.H,
-        X_init=X0,
-        Y_init=Y0,
-        observability=obs,
-        time_s=time.perf_counter() - t0,
-        solve_time_s=solve_time,
+        hands=sol.H,
+        solve_time_s=time.perf_counter() - t1,
     )
+    if sol.cov_XY is not None:
+        out.cov_X, out.cov_Y = sol.cov_XY[:6, :6].copy(), sol.cov_XY[6:, 6:].copy()
+    return out
