@@ -16,7 +16,7 @@ FORMATS_DOC = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, SETUPS
+    from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, SETUPS, SIGMA_GROUPS
 
     src = p.add_mutually_exclusive_group()
     src.add_argument(
@@ -73,7 +73,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--estimate-sigmas",
         action="store_true",
-        help="rescale the rotation and translation sigmas to the data (variance components) before solving",
+        help="estimate the noise levels from the session (variance components) before solving",
+    )
+    p.add_argument(
+        "--sigma-groups",
+        default="auto",
+        choices=SIGMA_GROUPS,
+        help="with --estimate-sigmas: rot_trans (one rotation and one translation factor), sources (hand "
+        "rotation, hand translation, pixels/points: not for poses) or auto (rot_trans for poses, else sources)",
     )
     p.add_argument("--init", default="axyb", choices=sorted(LINEAR_METHODS), help="closed form for the start")
     p.add_argument(

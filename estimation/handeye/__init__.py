@@ -91,7 +91,7 @@ if TYPE_CHECKING:
         position_residual,
         reprojection_residual,
     )
-    from calgraph.estimation.handeye.sigmas import SigmaEstimate, estimate_sigmas
+    from calgraph.estimation.handeye.sigmas import SIGMA_GROUPS, SigmaEstimate, estimate_sigmas
     from calgraph.estimation.handeye.time_offset import associate_streams, estimate_time_offset, interpolate_poses
     from calgraph.estimation.handeye.trials import handeye_trial
 
@@ -120,7 +120,7 @@ _MODULES: dict[str, tuple[str, ...]] = {
         "motion_advice",
         "stacked_jacobian",
     ),
-    "sigmas": ("SigmaEstimate", "estimate_sigmas"),
+    "sigmas": ("SIGMA_GROUPS", "SigmaEstimate", "estimate_sigmas"),
     "closed_form": (
         "LINEAR_METHODS",
         "MIN_STATIONS",
@@ -180,6 +180,7 @@ __all__ = [
     "stacked_jacobian",
     "MotionAdvice",
     "motion_advice",
+    "SIGMA_GROUPS",
     "SigmaEstimate",
     "estimate_sigmas",
     "LINEAR_METHODS",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gtsam
 import numpy as np
@@ -20,7 +20,7 @@ from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import distortion5, invert_transform, twist_from_transform
 from calgraph.estimation.geometry.lie import invert_transform_batch, se3_log_batch
 from calgraph.estimation.handeye.closed_form import LINEAR_METHODS, check_handeye_data, solve_linear
-from calgraph.estimation.handeye.data import HandEyeData
+from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
 from calgraph.estimation.handeye.intrinsics import check_sigmas, intrinsics_from_vector, intrinsics_vector
 from calgraph.estimation.handeye.observability import Observability, analyse_observability
 from calgraph.estimation.handeye.outliers import OutlierStation, find_outlier_stations, station_dofs
@@ -38,6 +38,9 @@ from calgraph.estimation.handeye.residuals import (
 )
 from calgraph.estimation.robust import check_kernel, robust_noise
 from calgraph.estimation.solve import optimize
+
+if TYPE_CHECKING:
+    from calgraph.estimation.handeye.sigmas import SigmaEstimate
 
 __all__ = [
     "ROBUST_KERNELS",
@@ -272,6 +275,8 @@ class HandEyeResult:
     predicted minus measured per target point at the solution (estimated hand poses and
     intrinsics), NaN where unseen. ``outliers``: the stations flagged by
     :func:`calgraph.estimation.handeye.outliers.find_outlier_stations` (kept in the solve).
+    ``sigmas``: the measurement noise the solve weighted with (``data.sigmas``, or the estimated
+    ones with ``estimate_noise``, whose iteration is in ``noise_estimate``).
     """
 
     X: FloatArray
@@ -297,6 +302,8 @@ class HandEyeResult:
     cov_intrinsics: FloatArray | None = None
     corner_residuals: FloatArray | None = None
     outliers: list[OutlierStation] = field(default_factory=list)
+    sigmas: HandEyeSigmas | None = None
+    noise_estimate: SigmaEstimate | None = None
 
     @property
     def sigma_rot_deg(self) -> FloatArray | None:
@@ -414,6 +421,7 @@ def calibrate(
     refine_intrinsics: bool = False,
     intrinsics_sigmas: FloatArray | None = None,
     station_names: list[str] | None = None,
+    estimate_noise: str | None = None,
 ) -> HandEyeResult:
     """Calibrate X (and Y) from a session.
 
@@ -455,6 +463,14 @@ def calibrate(
         the refined ``K``, ``dist`` and ``cov_intrinsics``.
     station_names
         Names for the outlier report (e.g. image names), in data order.
+    estimate_noise
+        None (default): weight with ``data.sigmas``. ``"auto"``, ``"rot_trans"`` or ``"sources"``
+        (:data:`calgraph.estimation.handeye.sigmas.SIGMA_GROUPS`): first estimate the noise levels
+        from the session by variance component estimation
+        (:func:`calgraph.estimation.handeye.sigmas.estimate_sigmas`, on the errors-in-variables
+        model with the given intrinsics and no kernel), then solve with the estimated sigmas and
+        the options given here; the result's ``sigmas`` and ``noise_estimate`` hold them. Graph
+        only (a closed form does not weight its measurements).
 
     Raises
     ------
@@ -478,6 +494,21 @@ def calibrate(
             "solver 'schur' solves the pose residual without a robust kernel by Levenberg-Marquardt only",
             field="solver",
         )
+    noise_estimate = None
+    if estimate_noise is not None:
+        from calgraph.estimation.handeye.sigmas import SIGMA_GROUPS, estimate_sigmas
+
+        if estimate_noise not in SIGMA_GROUPS:
+            raise InputError(
+                f"unknown sigma groups {estimate_noise!r}; expected one of {SIGMA_GROUPS}", field="--sigma-groups"
+            )
+        if method != "graph":
+            raise InputError(
+                "estimating the noise weights the graph's factors; a closed form uses no weights",
+                field="--estimate-sigmas",
+            )
+        noise_estimate = estimate_sigmas(data, residual, groups=estimate_noise)
+        data = replace(data, sigmas=noise_estimate.sigmas)
     check_handeye_data(data, need=residual)
     X0, Y0 = initial_guess(data, residual, init if method == "graph" else method, check=False)
     obs = analyse_observability(data, X0, Y0, residual) if check_observability else None
@@ -538,6 +569,8 @@ def calibrate(
             robust=robust if method == "graph" else None,  # a closed form applies no kernel
             robust_k=robust_k,
         ),
+        sigmas=data.sigmas,
+        noise_estimate=noise_estimate,
     )
 
 

@@ -12,13 +12,14 @@ residuals, and records frames, target, camera frustum, covariance ellipsoids and
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import pose_error
-from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, calibrate
+from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, SIGMA_GROUPS, calibrate
 from calgraph.estimation.handeye.data import SETUPS, HandEyeData
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
@@ -110,6 +111,7 @@ def handeye(
     no_eiv: bool = False,
     refine_intrinsics: bool = False,
     estimate_sigmas: bool = False,
+    sigma_groups: str = "auto",
     init: str = "axyb",
     cross_check: bool = False,
     seed: int = 0,
@@ -130,7 +132,9 @@ def handeye(
     ``robust_k`` (kernel and threshold in sigmas), ``no_eiv`` (fix the hand
     poses), ``refine_intrinsics`` (reprojection residual: the camera intrinsics and distortion become
     variables with a prior at the camera info; the result's ``intrinsics``), ``estimate_sigmas``
-    (variance components first), ``init`` (closed form for the start),
+    (the noise levels from the session by variance components first, grouped by ``sigma_groups``:
+    auto, rot_trans or sources, see :func:`calgraph.estimation.handeye.sigmas.estimate_sigmas`),
+    ``init`` (closed form for the start),
     ``cross_check`` (re-solve with CasADi). X and Y are 4x4 (metres); sigmas in degrees and metres.
     """
     _check.exclusive("--input", input is not None, "--dataset", dataset is not None)
@@ -166,6 +170,9 @@ def handeye(
         _check.flag(value, option)
     if refine_intrinsics and cross_check:
         raise InputError("the CasADi cross-check has no intrinsics variables; drop one", field="--refine-intrinsics")
+    _check.choice(sigma_groups, SIGMA_GROUPS, "--sigma-groups")
+    if sigma_groups != "auto" and not estimate_sigmas:
+        raise InputError("only with --estimate-sigmas", field="--sigma-groups")
     _check.choice(init, sorted(LINEAR_METHODS), "--init")
     seed = _check.integer(seed, "--seed")
     ctx = RunContext.make(seed, state, log, progress)
@@ -181,26 +188,6 @@ def handeye(
 
     motion = motion_advice(data)
     ctx.log(f"handeye: motions: {motion.message}")
-    sigmas_est = None
-    if estimate_sigmas:
-        from dataclasses import replace
-
-        from calgraph.estimation.handeye import estimate_sigmas as estimate_station_sigmas
-
-        est = estimate_station_sigmas(data, residual)
-        data = replace(data, sigmas=est.sigmas)
-        s = est.sigmas
-        sigmas_est = {
-            "hand_rot_deg": float(np.degrees(s.hand_rot_rad)),
-            "hand_trans_m": s.hand_trans_m,
-            "cam_rot_deg": float(np.degrees(s.cam_rot_rad)),
-            "cam_trans_m": s.cam_trans_m,
-            "point_m": s.point_m,
-            "pixel_px": s.pixel_px,
-            "iterations": len(est.history),
-            "converged": est.converged,
-        }
-        ctx.log(f"handeye: estimated sigmas {sigmas_est}")
     result = calibrate(
         data,
         method=method,
@@ -211,7 +198,26 @@ def handeye(
         init=init,
         refine_intrinsics=refine_intrinsics,
         station_names=detection.get("stations"),
+        estimate_noise=sigma_groups if estimate_sigmas else None,
     )
+    sigmas_est = None
+    if result.noise_estimate is not None:
+        est = result.noise_estimate
+        s = est.sigmas
+        data = replace(data, sigmas=s)  # what the solve weighted with (also for the cross-check)
+        sigmas_est = {
+            "groups": est.groups,
+            "hand_rot_deg": float(np.degrees(s.hand_rot_rad)),
+            "hand_trans_m": s.hand_trans_m,
+            "cam_rot_deg": float(np.degrees(s.cam_rot_rad)),
+            "cam_trans_m": s.cam_trans_m,
+            "point_m": s.point_m,
+            "pixel_px": s.pixel_px,
+            "redundancy": est.redundancy,
+            "iterations": len(est.history),
+            "converged": est.converged,
+        }
+        ctx.log(f"handeye: estimated sigmas {sigmas_est}")
     for o in result.outliers:
         ctx.log(f"handeye: station {o.name} looks like an outlier ({o.residual}): {o.reason}; kept in the solve")
     out: dict[str, Any] = {

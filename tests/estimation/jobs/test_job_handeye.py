@@ -110,3 +110,19 @@ def test_eye_to_hand_recording_moves_the_target(cli, tmp_path: Path) -> None:  #
     assert run.code == 0, run.stderr
     rows = read_entity_rows(tmp_path / "e.rrd")
     assert "/calibration/base/X/camera" in rows and "/calibration/base/hand/target" in rows
+
+
+def test_sigma_groups_option(cli) -> None:  # type: ignore[no-untyped-def]
+    run = cli(
+        "handeye", "--dataset", "handeye_synth_pixels", "--stations", "8", "--residual", "reprojection",
+        "--estimate-sigmas", "--sigma-groups", "sources", "--json", "--out", "g.rrd",
+    )  # fmt: skip
+    assert run.code == 0, run.stderr
+    est = run.json["sigmas_estimated"]
+    assert est["groups"] == "sources" and set(est["redundancy"]) == {"pixel", "hand_rot", "hand_trans"}
+    assert 0.1 < est["pixel_px"] < 1.5  # the synthetic pixel noise is 0.5 px
+    run = cli("handeye", "--stations", "8", "--sigma-groups", "sources", "--json", "--out", "h.rrd")
+    assert run.code == 2 and "--sigma-groups" in run.json["error"]
+    args = ("--stations", "8", "--estimate-sigmas", "--sigma-groups", "sources", "--json", "--out", "i.rrd")
+    run = cli("handeye", *args)
+    assert run.code == 2 and "cannot be told apart" in run.json["error"]
