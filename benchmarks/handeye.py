@@ -345,6 +345,45 @@ def _subset(data: HandEyeData, idx: np.ndarray) -> HandEyeData:
     )
 
 
+def cv_estimators(pixels: bool) -> dict[str, Callable[[HandEyeData], tuple[np.ndarray, Any, Any]]]:
+    """The methods of the cross-validation: name -> function(training session) -> (X, K, dist).
+
+    ``K`` / ``dist`` are the method's own intrinsics (refined ones) or None (the session's).
+    """
+    quiet = {"covariance": False, "check_observability": False}
+    ests: dict[str, Callable[[HandEyeData], tuple[np.ndarray, Any, Any]]] = {}
+    if pixels:
+        ests["ours graph (reprojection, EIV)"] = lambda d: (
+            calibrate(d, residual="reprojection", **quiet).X,
+            None,
+            None,
+        )
+        ests["ours graph (reprojection, EIV, estimated noise)"] = lambda d: (
+            calibrate(d, residual="reprojection", estimate_noise="sources", **quiet).X,
+            None,
+            None,
+        )
+        ests["ours graph (reprojection, EIV, refine intrinsics)"] = lambda d: (lambda r: (r.X, r.K, r.dist))(
+            calibrate(d, residual="reprojection", refine_intrinsics=True, **quiet)
+        )
+        ests["ours graph (reprojection, EIV, Huber)"] = lambda d: (
+            calibrate(d, residual="reprojection", robust="huber", **quiet).X,
+            None,
+            None,
+        )
+    base = estimators("pose")
+    pose_eiv = base.pop("ours graph (pose, EIV)")
+    ests["ours graph (pose, EIV)"] = lambda d: (pose_eiv(d), None, None)
+    ests["ours graph (pose, EIV, estimated noise)"] = lambda d: (
+        calibrate(d, estimate_noise="rot_trans", **quiet).X,
+        None,
+        None,
+    )
+    for k, f in base.items():
+        ests[k] = lambda d, f=f: (f(d), None, None)
+    return ests
+
+
 def cross_validation_table() -> str:
     """Two-fold cross-validation on each real session: X (and intrinsics) from one half, scores on the other.
 
@@ -358,7 +397,6 @@ def cross_validation_table() -> str:
     from calgraph import datasets
     from calgraph.estimation.handeye import reprojection_rms, target_spread
 
-    quiet = {"covariance": False, "check_observability": False}
     names = [n for n in ("st_handeye_calib_a", "ethz_real") if datasets.info(n).available]
     if not names:
         return "_No real hand/eye session is available here: cross-validation not measured._"
@@ -374,23 +412,7 @@ def cross_validation_table() -> str:
         n = data.n_stations
         folds = [(np.arange(0, n, 2), np.arange(1, n, 2)), (np.arange(1, n, 2), np.arange(0, n, 2))]
         pixels = data.pixels is not None and data.K is not None
-        ests: dict[str, Callable[[HandEyeData], tuple[np.ndarray, Any, Any]]] = {}
-        if pixels:
-            ests["ours graph (reprojection, EIV)"] = lambda d: (
-                calibrate(d, residual="reprojection", **quiet).X,
-                None,
-                None,
-            )
-            ests["ours graph (reprojection, EIV, refine intrinsics)"] = lambda d: (lambda r: (r.X, r.K, r.dist))(
-                calibrate(d, residual="reprojection", refine_intrinsics=True, **quiet)
-            )
-            ests["ours graph (reprojection, EIV, Huber)"] = lambda d: (
-                calibrate(d, residual="reprojection", robust="huber", **quiet).X,
-                None,
-                None,
-            )
-        for k, f in estimators("pose").items():
-            ests[k] = lambda d, f=f: (f(d), None, None)
+        ests = cv_estimators(pixels)
         scores: dict[str, list[tuple[float, float, float]]] = {k: [] for k in ests}
         for train, test in folds:
             dtr, dte = _subset(data, train), _subset(data, test)
@@ -424,6 +446,151 @@ def cross_validation_table() -> str:
                 cells.append(" / ".join(fmt.format(x) for x in (*a[:, j], m[j])))
             lines.append(f"| {name} | {k} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n\nLowest mean per session and score:\n\n" + "\n".join(best_lines) + "\n"
+
+
+def _t95(n: int) -> float:
+    """Two-sided 95 % Student-t quantile for n - 1 degrees of freedom."""
+    from scipy.special import stdtrit
+
+    return float(stdtrit(max(n - 1, 1), 0.975))
+
+
+def _loo_scores(
+    data: HandEyeData, f: Callable[[HandEyeData], tuple[np.ndarray, Any, Any]], k: int, pixels: bool
+) -> tuple[float, float, float]:
+    """Station ``k`` held out: X from the others, then its target-pose prediction error and its reprojection RMS.
+
+    The target pose the held-out station is compared with comes from the training stations alone, the
+    same way for every method: the mean of their predicted target poses (:func:`mean_pose` of
+    :func:`predicted_Y`) for the pose score; the one target pose that best reprojects their corners with
+    X fixed (:func:`reprojection_rms`) for the pixel score. The held-out station's measured hand pose
+    and X then predict its target pose (rotation deg, translation mm from the training one) and its
+    corners (RMS px, the method's own intrinsics).
+    """
+    from calgraph.estimation.handeye import mean_pose, predicted_Y, reprojection_residual, reprojection_rms
+
+    train = _subset(data, np.array([i for i in range(data.n_stations) if i != k]))
+    test = _subset(data, np.array([k]))
+    X, K, dist = f(train)
+    rot, trans = pose_error(predicted_Y(test, X)[0], mean_pose(predicted_Y(train, X)))
+    rms = float("nan")
+    if pixels:
+        _, Y = reprojection_rms(train, X, K=K, dist=dist)
+        assert test.pixels is not None and test.target_points is not None
+        seen = np.all(np.isfinite(test.pixels[0]), axis=1)
+        Km = np.asarray(data.K if K is None else K, dtype=float)
+        dm = data.dist if dist is None else dist
+        r = reprojection_residual(
+            data.setup,
+            X,
+            Y,
+            np.asarray(test.T_base_hand[0], dtype=float),
+            np.asarray(test.target_points, dtype=float)[seen],
+            test.pixels[0][seen],
+            Km,
+            None if dm is None else np.asarray(dm, dtype=float),
+        )[0]
+        rms = float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2))
+    return float(np.degrees(rot)), 1e3 * trans, rms
+
+
+def loo_table(per_fold_csv: str | None = "benchmarks/out/handeye_loo.csv") -> str:
+    """Leave-one-station-out cross-validation on each real session, every method, with paired comparisons.
+
+    Every station is held out once (:func:`_loo_scores`): N folds per session instead of the two of
+    the even/odd split. Per session and score: each method's mean over the folds, and the paired
+    comparison with the lowest-mean method: the mean of the per-fold differences with its 95 %
+    Student-t interval and the number of folds where the method is lower. Per-fold values go to
+    ``per_fold_csv`` (one row per session, fold and method).
+    """
+    from tqdm import tqdm
+
+    from calgraph import datasets
+
+    names = [n for n in ("st_handeye_calib_a", "ethz_real") if datasets.info(n).available]
+    if not names:
+        return "_No real hand/eye session is available here: cross-validation not measured._"
+    out: list[str] = []
+    csv = ["session,held_out_station,method,target_rot_deg,target_trans_mm,reprojection_rms_px"]
+    labels = ("held-out target rotation error (deg)", "held-out target translation error (mm)", "held-out RMS (px)")
+    for name in names:
+        data = datasets.load(name)
+        n = data.n_stations
+        pixels = data.pixels is not None and data.K is not None
+        ests = cv_estimators(pixels)
+        sc: dict[str, np.ndarray] = {m: np.full((n, 3), np.nan) for m in ests}
+        with tqdm(total=n * len(ests), file=sys.stderr, desc=f"LOO {name}") as bar:
+            for k in range(n):
+                for m, f in ests.items():
+                    try:
+                        sc[m][k] = _loo_scores(data, f, k, pixels)
+                    except Exception:  # noqa: BLE001 - a failed method is shown, not fatal
+                        pass
+                    csv.append(f"{name},{k},{m}," + ",".join(f"{v:.6g}" for v in sc[m][k]))
+                    bar.update(1)
+        scores = range(3) if pixels else range(2)
+        mean = {m: np.mean(a, axis=0) for m, a in sc.items()}
+        winner = {j: min((m for m in sc if np.isfinite(mean[m][j])), key=lambda m: mean[m][j]) for j in scores}
+        out += [
+            f"**{name}**, {n} folds (each station held out once): mean over the folds; paired with the lowest "
+            "mean: mean per-fold difference [95 % t interval], folds where the method is lower",
+            "",
+            "| method | " + " | ".join(labels[j] for j in scores) + " |",
+            "|---|" + "---|" * len(scores),
+        ]
+        for m, a in sc.items():
+            cells = []
+            for j in scores:
+                if not np.all(np.isfinite(a[:, j])):
+                    cells.append("failed")
+                    continue
+                w = winner[j]
+                if m == w:
+                    cells.append(f"**{mean[m][j]:.4g}** (lowest; fold SD {np.std(a[:, j], ddof=1):.3g})")
+                    continue
+                d = a[:, j] - sc[w][:, j]
+                h = _t95(n) * np.std(d, ddof=1) / np.sqrt(n)
+                cells.append(
+                    f"{mean[m][j]:.4g}; {d.mean():+.3g} [{d.mean() - h:+.3g}, {d.mean() + h:+.3g}]; "
+                    f"{int(np.sum(d < 0))}/{n}"
+                )
+            out.append(f"| {m} | " + " | ".join(cells) + " |")
+        out.append("")
+        for j in scores:
+            ours = [m for m in sc if m.startswith("ours graph") and np.all(np.isfinite(sc[m][:, j]))]
+            other = [m for m in sc if not m.startswith("ours") and np.all(np.isfinite(sc[m][:, j]))]
+            bo = min(ours, key=lambda m: mean[m][j])
+            bx = min(other, key=lambda m: mean[m][j])
+            d = sc[bo][:, j] - sc[bx][:, j]
+            h = _t95(n) * np.std(d, ddof=1) / np.sqrt(n)
+            out.append(
+                f"- {name}, {labels[j]}: best calgraph graph {bo} {mean[bo][j]:.4g} vs best other {bx} "
+                f"{mean[bx][j]:.4g}: per-fold difference {d.mean():+.3g} [{d.mean() - h:+.3g}, {d.mean() + h:+.3g}] "
+                f"(SD {np.std(d, ddof=1):.3g}; the score's own fold SD {np.std(sc[bx][:, j], ddof=1):.3g}); "
+                f"calgraph lower in {int(np.sum(d < 0))}/{n} folds"
+            )
+        out.append("")
+        if pixels:  # the per-fold values of the leaders of the pixel score
+            j = 2
+            ours = [m for m in sc if m.startswith("ours graph")]
+            bo = min(ours, key=lambda m: mean[m][j])
+            bx = min((m for m in sc if not m.startswith("ours")), key=lambda m: mean[m][j])
+            out += [
+                f"Per fold ({name}): {bo} / {bx}",
+                "",
+                "| held-out station | target rot (deg) | target trans (mm) | RMS (px) |",
+                "|---|---|---|---|",
+            ]
+            for k in range(n):
+                out.append(
+                    f"| {k} | " + " | ".join(f"{sc[bo][k, q]:.4g} / {sc[bx][k, q]:.4g}" for q in range(3)) + " |"
+                )
+            out.append("")
+    if per_fold_csv:
+        Path(per_fold_csv).parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(per_fold_csv, ("\n".join(csv) + "\n").encode())
+        out.append(f"_per-fold values of every method: {per_fold_csv}_")
+    return "\n".join(out) + "\n"
 
 
 def speed_comparison(n: int = 20, sessions: int = 40, passes: int = 5, seed: int = 7) -> str:
@@ -556,7 +723,11 @@ def main() -> None:
     ap.add_argument(
         "--speed-only", action="store_true", help="only the interleaved speed comparison and the iterations by start"
     )
-    ap.add_argument("--cross-validate", action="store_true", help="only the two-fold cross-validation on real data")
+    ap.add_argument(
+        "--cross-validate",
+        action="store_true",
+        help="only the cross-validation on real data (even/odd split and leave-one-station-out)",
+    )
     ap.add_argument(
         "--speed",
         action="store_true",
@@ -588,6 +759,8 @@ def main() -> None:
     if args.cross_validate:
         print("**Cross-validation on real data** (X from one half of a session, scores on the other)\n")
         print(cross_validation_table())
+        print("**Leave-one-station-out cross-validation on real data**\n")
+        print(loo_table())
         return
     if args.speed_only:
         print(speed_comparison())
@@ -660,6 +833,8 @@ def main() -> None:
     print()
     print("**Cross-validation on real data** (X from one half of a session, scores on the other)\n")
     print(cross_validation_table())
+    print("**Leave-one-station-out cross-validation on real data**\n")
+    print(loo_table())
     if misses:
         print("**Cells where the one-stage estimator is not the lowest median:**\n")
         for m in misses:
