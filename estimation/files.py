@@ -6,10 +6,10 @@ through :func:`load_json`): a missing file, a directory, a name too long, unread
 content, a file over the size limit or JSON nested too deeply is an :class:`InputError` naming the
 file, never a traceback.
 
-Every output calgraph writes (recordings aside, which :mod:`calgraph.estimation.state.rerun_sink` renames
-itself) goes through :func:`write_atomic`: the data go to a temporary file in the target's
-directory, are flushed to disk, and the temporary file is renamed over the target in one
-step. Every JSON (or YAML, or npz) reader checks the keys of each object it reads with
+Every output calgraph writes goes through :func:`write_atomic` (whole data) or :class:`AtomicFile`
+(written in pieces: the Rerun recordings of :mod:`calgraph.estimation.state.rerun_sink`): the data go
+to a temporary file in the target's directory, are flushed to disk, and the temporary file is
+renamed over the target in one step. Every JSON (or YAML, or npz) reader checks the keys of each object it reads with
 :func:`check_keys`, so that a key it does not know is an error naming the key's path, where it
 belongs if it is a known key in the wrong place, and the keys accepted there. This module imports
 nothing from the project but the errors, so every package may use it.
@@ -24,7 +24,7 @@ import json
 import math
 import os
 import secrets
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -37,6 +37,7 @@ __all__ = [
     "MAX_INPUT_BYTES",
     "MAX_JSON_DEPTH",
     "MAX_LINE_BYTES",
+    "AtomicFile",
     "check_keys",
     "check_nesting",
     "check_output_path",
@@ -399,15 +400,114 @@ def _read_only(folder: Path) -> bool:
         return False
 
 
+class AtomicFile:
+    """An output written in pieces under a temporary name and renamed over its target only when complete.
+
+    The temporary file (:func:`temp_name`, next to ``path``, unique per run) is created at once and
+    exclusively, so an unwritable folder is an error before anything is written. :meth:`write`
+    appends bytes, :meth:`commit` flushes them to disk, checks the size (and whatever ``check``
+    checks) and renames; :meth:`discard` removes the temporary file. Every failure (read-only,
+    permission denied, no space left, ...) is an :class:`InputError` naming ``path`` and ``field``,
+    and leaves neither the temporary file nor a changed target.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, field: str | None = None, what: str = "file"):
+        self.path = Path(path)
+        self.field = field
+        self.what = what
+        self.tmp = temp_name(self.path)
+        self.size = 0
+        try:
+            self._fd = os.open(self.tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except OSError as exc:
+            raise write_error(exc, self.path, field=field, what=what) from None
+
+    def _error(self, exc: OSError) -> InputError:
+        self.discard()
+        return write_error(exc, self.path, field=self.field, what=self.what)
+
+    def write(self, data: bytes | memoryview) -> None:
+        """Append ``data``; a failed write removes the temporary file and raises :class:`InputError`."""
+        if self._fd < 0:
+            raise InputError(f"cannot write the {self.what}: already closed", path=_short(self.path), field=self.field)
+        view = memoryview(data)
+        try:
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+                self.size += n
+        except OSError as exc:
+            raise self._error(exc) from None
+        except BaseException:
+            self.discard()
+            raise
+
+    def write_from(self, fd_in: int, max_bytes: int = 1 << 20) -> int:
+        """Append up to ``max_bytes`` read from the descriptor ``fd_in`` (a pipe); returns the bytes
+        moved, 0 at the end of the stream. Linux moves them in the kernel (``os.splice``: no copy
+        through Python). A failed write removes the temporary file and raises :class:`InputError`."""
+        if self._fd < 0:
+            raise InputError(f"cannot write the {self.what}: already closed", path=_short(self.path), field=self.field)
+        if _SPLICE:
+            try:
+                n = os.splice(fd_in, self._fd, max_bytes)
+            except OSError as exc:
+                if exc.errno not in (errno.EINVAL, errno.ENOSYS):  # EINVAL: not a pipe, or no splice here
+                    raise self._error(exc) from None
+            else:
+                self.size += n
+                return n
+        data = os.read(fd_in, max_bytes)
+        self.write(data)
+        return len(data)
+
+    def commit(self, check: Callable[[Path], None] | None = None) -> Path:
+        """Flush to disk, check the size on disk, run ``check(temporary path)`` (it raises to refuse the
+        file), rename over the target; returns the target. On any failure the temporary file is removed."""
+        try:
+            os.fsync(self._fd)
+            written = os.fstat(self._fd).st_size
+            os.close(self._fd)
+            self._fd = -1
+            if written != self.size:  # pragma: no cover - write() raises first on a full disk
+                raise InputError(
+                    f"cannot write the {self.what}: {written} of {self.size} bytes written",
+                    path=_short(self.path),
+                    field=self.field,
+                )
+            if check is not None:
+                check(self.tmp)
+            os.replace(self.tmp, self.path)
+        except OSError as exc:
+            raise self._error(exc) from None
+        except BaseException:
+            self.discard()
+            raise
+        return self.path
+
+    def discard(self) -> None:
+        """Close and remove the temporary file (if it is still there); the target is left as it was."""
+        if self._fd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = -1
+        with contextlib.suppress(OSError):
+            os.unlink(self.tmp)
+
+
+#: whether :meth:`AtomicFile.write_from` can use ``os.splice`` (Linux, Python 3.10+)
+_SPLICE = hasattr(os, "splice")
+
+
 def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, field: str | None = None) -> Path:
     """Write ``data`` (bytes, or text as UTF-8) to ``path`` atomically; returns the path.
 
-    The data go to a temporary file next to ``path`` (:func:`temp_name`, unique per run, so two runs
-    writing the same path never share one), are flushed to disk and checked complete (its size on
-    disk is the data's), then the temporary file is renamed over ``path`` in one step. Every failure
-    (the directory missing or not a directory, read-only, permission denied, a name too long, no space
-    left) is an :class:`InputError` naming the file and ``field``; the temporary file is removed and
-    the target is left as it was, also on Ctrl-C.
+    The data go to a temporary file next to ``path`` (:class:`AtomicFile`: :func:`temp_name`, unique
+    per run, so two runs writing the same path never share one), are flushed to disk and checked
+    complete (its size on disk is the data's), then the temporary file is renamed over ``path`` in one
+    step. Every failure (the directory missing or not a directory, read-only, permission denied, a
+    name too long, no space left) is an :class:`InputError` naming the file and ``field``; the
+    temporary file is removed and the target is left as it was, also on Ctrl-C.
     """
     p = Path(path)
     parent = p.parent if str(p.parent) else Path(".")
@@ -419,32 +519,13 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str, *, field: str 
         raise InputError(f"directory {_short(parent)!r} does not exist", path=_short(p), field=field)
     if p.is_dir():
         raise InputError("cannot write the file: is a directory", path=_short(p), field=field)
-    raw = data.encode("utf-8") if isinstance(data, str) else data
-    tmp = temp_name(p)
+    out = AtomicFile(p, field=field)
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-    except OSError as exc:
-        raise write_error(exc, p, field=field) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-            f.flush()
-            os.fsync(f.fileno())
-            written = os.fstat(f.fileno()).st_size
-        if written != len(raw):  # pragma: no cover - write() raises first on a full disk
-            raise InputError(
-                f"cannot write the file: {written} of {len(raw)} bytes written", path=_short(p), field=field
-            )
-        os.replace(tmp, p)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise write_error(exc, p, field=field) from None
+        out.write(data.encode("utf-8") if isinstance(data, str) else data)
     except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
+        out.discard()
         raise
-    return p
+    return out.commit()
 
 
 def number_array(

@@ -8,21 +8,30 @@ Rerun blueprint.
 Timelines: ``step`` (sequence: station, iteration or frame index) on every
 write, and ``time`` (duration, simulated seconds) where the writer set one.
 
-A recording written to a file is first written to a temporary name unique to the run
-(``.NAME.rrd.PID.RANDOM.partial``, :func:`calgraph.estimation.files.temp_name`, so two runs writing
+A recording written to a file is written under a temporary name unique to the run
+(``.NAME.rrd.PID.RANDOM.partial``, :class:`calgraph.estimation.files.AtomicFile`, so two runs writing
 the same file never share one) and renamed when the sink closes, only once Rerun's own check
-finds the file complete (its RRD footer, written last; a full disk leaves none). A write that
-fails (the folder missing, read-only or a file, a name too long, no space left) is an
-:class:`~calgraph.estimation.errors.InputError` naming ``--out``, and leaves neither the final nor
-the temporary file; so does an interrupted run (the CLI removes the temporary file).
+finds the file complete (its RRD footer, written last). Rerun's file writer does not write that
+file itself: it writes into a pipe (``/dev/fd/N``), and a thread of this module copies the bytes
+into the temporary file with ordinary ``os.write`` calls. A write that fails there (no space left,
+a quota) is an ``OSError`` of ours: the temporary file is removed at once, the rest of the stream is
+read and dropped so Rerun's writer never blocks, and closing the sink raises. (Rerun 0.41's own
+writer, given the file, could stall for good on a full disk.) The bytes are Rerun's, unchanged: the
+file is the one ``rec.save`` writes. A write that fails (the folder missing, read-only or a file, a
+name too long, no space left) is an :class:`~calgraph.estimation.errors.InputError` naming
+``--out``, and leaves neither the final nor the temporary file; so does an interrupted run (the CLI
+removes the temporary file).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+import select
 import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Sequence
@@ -35,7 +44,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from calgraph.estimation.errors import InputError
-from calgraph.estimation.files import temp_name, write_error
+from calgraph.estimation.files import AtomicFile, write_error
 from calgraph.estimation.geometry import quat_wxyz_from_matrix
 from calgraph.estimation.state.layout import View
 from calgraph.estimation.state.store import (
@@ -107,13 +116,13 @@ class RerunSink:
         self,
         rec: rr.RecordingStream,
         *,
-        partial_path: Path | None = None,
-        final_path: Path | None = None,
+        pipe: _PipeWriter | _DirectWriter | None = None,
         server: WebServer | None = None,
     ):
         self.rec: Any = rec
-        self._partial = partial_path
-        self._final = final_path
+        self._pipe = pipe
+        self._partial = None if pipe is None else pipe.file.tmp
+        self._final = None if pipe is None else pipe.file.path
         self.server = server
         self.closed = False
 
@@ -198,62 +207,155 @@ class RerunSink:
     def close(self) -> None:
         """Flush and finalise; a file recording is checked complete and renamed to its final name only now.
 
-        Raises :class:`InputError` (field ``--out``) when the file is incomplete (no RRD footer: the
-        disk filled up, the file was removed under us) or cannot be renamed; the temporary file is
-        removed then, and no file has the final name.
+        Raises :class:`InputError` (field ``--out``) when a write failed (no space left: the message
+        says so) or the file is incomplete (no RRD footer: the file was removed under us) or cannot be
+        renamed; the temporary file is removed then, and no file has the final name.
         """
         if self.closed:
             return
         self.closed = True
+        pipe = self._pipe
         flush_error: Exception | None = None
         try:
-            if self._partial is not None:
+            if pipe is not None:
                 try:
                     self.rec.flush(timeout_sec=60.0)
-                except RuntimeError as exc:  # "File-writer thread shut down prematurely": a write failed
+                except RuntimeError as exc:  # the SDK's writer failed (our side of the pipe never refuses data)
                     flush_error = exc
-            if flush_error is None:
-                self.rec.disconnect()
-            else:
-                # after a failed write (a full disk) the SDK's disconnect, and its clean-up when the stream
-                # is dropped, wait forever on the dead file writer; swapping in a memory sink releases it
-                # (what it holds is discarded: the file is incomplete and removed below)
-                self.rec.memory_recording()
+            self.rec.disconnect()  # a file recording: Rerun writes the footer and closes its end of the pipe
         finally:
             if self.server is not None:
                 self.server.stop()
             self.release(cleanup=False)
-        if self._partial is None or self._final is None:
+        if pipe is None:
             return
         try:
-            _check_complete(self._partial, self._final, flush_error)
-            os.replace(self._partial, self._final)
-            _end_orphaned_threads()  # only now: the file writer finished, its footer is there
-        except OSError as exc:
-            self.discard()
-            raise write_error(exc, self._final, field="--out", what="recording") from None
+            pipe.finish()
+            final = pipe.file.path
+            pipe.file.commit(check=lambda tmp: _check_complete(tmp, final, flush_error))
         except BaseException:
             self.discard()
             raise
+        _end_orphaned_threads()  # only now: the file writer finished, its footer is there
 
     def release(self, *, cleanup: bool = True) -> None:
         """Drop the (disconnected) stream and, with ``cleanup``, let the SDK end its threads: Rerun 0.41
         joins a closed stream's batcher and writer threads only when told to clean up orphaned
         recordings, so a process that records many runs (the fuzz suite) kept four threads per run;
         two remain (the stream of the default blueprint, which the SDK holds itself). No clean-up
-        after a failed write: the SDK's clean-up flushes without a timeout and would wait forever
-        on the dead file writer (a full disk)."""
+        while a failed run's stream may still be writing (it flushes without a timeout)."""
         self.rec = None
         if cleanup:
             _end_orphaned_threads()
 
     def discard(self) -> None:
         """Remove the temporary file of a recording that will not get its final name (if it exists)."""
-        if self._partial is not None:
-            try:
-                self._partial.unlink()
-            except FileNotFoundError:
-                pass
+        if self._pipe is not None:
+            self._pipe.discard()
+
+
+class _PipeWriter:
+    """Rerun's file writer writes into a pipe; a thread copies what it reads into an :class:`AtomicFile`.
+
+    Memory is bounded by one read (:data:`_READ_BYTES`) whatever the recording's size. The first write
+    error (an :class:`InputError` naming the file: no space left, ...) removes the temporary file and
+    is kept for :meth:`finish`; the thread goes on reading (and dropping) until Rerun closes its end,
+    so Rerun's writer never blocks on a full pipe.
+    """
+
+    def __init__(self, final: Path):
+        self.file = AtomicFile(final, field="--out", what="recording")
+        self.error: BaseException | None = None
+        self._lock = threading.Lock()
+        self._dropping = False
+        try:
+            self._r, self._w = os.pipe()
+        except OSError as exc:
+            self.file.discard()
+            raise write_error(exc, final, field="--out", what="recording") from None
+        with contextlib.suppress(OSError, AttributeError):  # Linux: a larger pipe, fewer wake-ups
+            import fcntl
+
+            fcntl.fcntl(self._w, fcntl.F_SETPIPE_SZ, 1 << 20)  # type: ignore[attr-defined]
+        self._thread = threading.Thread(target=self._pump, name="calgraph-rrd-writer", daemon=True)
+        self._thread.start()
+
+    @property
+    def path_for_rerun(self) -> str:
+        """The name under which Rerun opens the pipe's write end (a second descriptor of it)."""
+        return f"/dev/fd/{self._w}"
+
+    def opened(self) -> None:
+        """Rerun has opened the pipe: close our own write end, so the reader sees the end of the stream
+        exactly when Rerun closes its one."""
+        if self._w >= 0:
+            os.close(self._w)
+            self._w = -1
+
+    def _pump(self) -> None:
+        try:
+            while True:
+                select.select([self._r], [], [])  # wait for data (or the end) without holding the lock
+                with self._lock:  # discard() cannot close the file in the middle of a write
+                    if not self._dropping:
+                        try:
+                            if self.file.write_from(self._r, _READ_BYTES) == 0:
+                                return
+                            continue
+                        except BaseException as exc:  # InputError naming the file (its temporary file is gone)
+                            self.error = exc
+                            self._dropping = True
+                if not os.read(self._r, _READ_BYTES):  # dropping: read to the end, so Rerun never blocks
+                    return
+        finally:
+            os.close(self._r)
+
+    def finish(self, timeout_s: float = 120.0) -> None:
+        """Wait until Rerun has closed its end and every byte is copied; raise the write error, if any."""
+        self.opened()
+        self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            self.discard()
+            raise InputError(
+                f"cannot write the recording: Rerun's file writer did not finish within {timeout_s:g} s",
+                path=str(self.file.path),
+                field="--out",
+            )
+        if self.error is not None:
+            raise self.error
+
+    def discard(self) -> None:
+        """Drop the recording: remove the temporary file, read and drop whatever Rerun still writes."""
+        self.opened()
+        with self._lock:
+            self._dropping = True
+            self.file.discard()
+
+
+class _DirectWriter:
+    """Where no pipe can be named (no ``/dev/fd``: Windows), Rerun writes the temporary file itself;
+    it is still renamed only when complete, but a disk that fills up during the run may stall Rerun's
+    writer there."""
+
+    def __init__(self, final: Path):
+        self.file = AtomicFile(final, field="--out", what="recording")
+        self.path_for_rerun = str(self.file.tmp)
+
+    def opened(self) -> None:
+        pass
+
+    def finish(self, timeout_s: float = 120.0) -> None:
+        try:
+            self.file.size = self.file.tmp.stat().st_size  # what Rerun wrote
+        except OSError:  # removed under us: the completeness check refuses it
+            pass
+
+    def discard(self) -> None:
+        self.file.discard()
+
+
+#: bytes read from the pipe at a time (the pipe holds up to 1 MiB on Linux)
+_READ_BYTES = 1 << 20
 
 
 def _end_orphaned_threads() -> None:
@@ -469,22 +571,27 @@ def open_recording(
             raise InputError(f"{str(parent)[:200]!r} is not a directory", field="--out")
         if final.is_dir():
             raise InputError(f"{str(final)[:200]!r} is a directory; expected a file name ending in .rrd", field="--out")
-        # Create the temporary file ourselves (exclusively: it is this run's), so that an unwritable
-        # folder is an error now, before the run, with the OS's reason.
-        partial = temp_name(final)
-        os.close(os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
+        # The temporary file is created now (exclusively: it is this run's), so that an unwritable
+        # folder is an error before the run, with the OS's reason.
+        pipe: _PipeWriter | _DirectWriter = _PipeWriter(final) if _PIPES else _DirectWriter(final)
     except OSError as exc:
         raise write_error(exc, final, field="--out", what="recording") from None
-    sink = RerunSink(rec, partial_path=partial, final_path=final)
+    sink = RerunSink(rec, pipe=pipe)
     try:
-        rec.save(partial, default_blueprint=blueprint)
+        rec.save(pipe.path_for_rerun, default_blueprint=blueprint)
+        pipe.opened()
     except BaseException as exc:
         sink.closed = True
-        sink.discard()
+        rec.disconnect()
+        pipe.discard()
         if isinstance(exc, RuntimeError):  # "Failed to create file: ..."
             raise InputError(f"cannot write the recording: {exc}", path=str(final), field="--out") from None
         raise
     return sink
+
+
+#: whether Rerun can be given a pipe by name (``/dev/fd/N``: Linux, macOS, the BSDs)
+_PIPES = os.path.isdir("/dev/fd") and not sys.platform.startswith("win")
 
 
 def read_entity_rows(path: str | os.PathLike[str]) -> dict[str, int]:

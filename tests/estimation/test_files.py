@@ -151,3 +151,67 @@ def test_check_output_path(tmp_path):
         with pytest.raises(InputError, match=says) as e:
             check_output_path(bad, field="--write")
         assert e.value.field == "--write"
+
+
+def test_atomic_file_in_pieces_from_bytes_and_from_a_pipe(tmp_path):
+    """Pieces written by :meth:`AtomicFile.write` and :meth:`AtomicFile.write_from` (a pipe: ``os.splice``
+    on Linux) end up in order, under the final name only after commit."""
+    from calgraph.estimation.files import AtomicFile
+
+    target = tmp_path / "out.bin"
+    rng = np.random.default_rng(3)
+    pieces = [rng.bytes(int(n)) for n in rng.integers(0, 200_000, size=7)]
+    f = AtomicFile(target, field="--out")
+    assert not target.exists() and f.tmp.exists()
+    r, w = os.pipe()
+    for k, piece in enumerate(pieces):
+        if k % 2:
+            f.write(piece)
+            continue
+        moved = 0
+        while moved < len(piece):  # the pipe holds less than a piece: feed and drain in turns
+            n = os.write(w, piece[moved : moved + 32768])
+            got = 0
+            while got < n:
+                got += f.write_from(r, 1 << 20)
+            moved += n
+    os.close(w)
+    assert f.write_from(r) == 0  # the end of the stream
+    os.close(r)
+    assert not target.exists()
+    f.commit()
+    assert target.read_bytes() == b"".join(pieces)
+    assert os.listdir(tmp_path) == ["out.bin"]
+
+
+def test_atomic_file_refused_by_its_check_leaves_nothing(tmp_path):
+    from calgraph.estimation.files import AtomicFile
+
+    target = tmp_path / "x.rrd"
+    target.write_text("old")
+    f = AtomicFile(target)
+    f.write(b"partial")
+
+    def refuse(tmp):
+        assert tmp.read_bytes() == b"partial"  # the check sees the flushed temporary file
+        raise InputError("incomplete", path=str(target))
+
+    with pytest.raises(InputError, match="incomplete"):
+        f.commit(check=refuse)
+    assert os.listdir(tmp_path) == ["x.rrd"] and target.read_text() == "old"
+
+
+def test_atomic_file_write_error_removes_the_temporary_file(tmp_path, monkeypatch):
+    from calgraph.estimation import files
+
+    f = files.AtomicFile(tmp_path / "y.bin", field="--out", what="recording")
+    f.write(b"a" * 10)
+
+    def full(*_a, **_k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "write", full)
+    with pytest.raises(InputError, match=r"cannot write the recording: no space left on the device") as e:
+        f.write(b"b")
+    assert "y.bin" in str(e.value) and "--out" in str(e.value)
+    assert os.listdir(tmp_path) == []

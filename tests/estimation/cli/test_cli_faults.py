@@ -92,11 +92,6 @@ def _error(r, code: int = 2) -> str:
     return str(obj["error"])
 
 
-@pytest.mark.skip(
-    reason="Rerun 0.41's file writer can stall on a full disk: flush times out, then disconnect, a swap to a "
-    "memory sink and the stream's own clean-up on drop all block forever (seen on a loaded machine; it passed "
-    "when the writer thread ended instead). Known limit in docs/robustness.md; re-enable with a Rerun fix."
-)
 def test_full_disk_recording_is_an_error_and_leaves_no_file(cli, full_disk):
     r = cli("cluster", "--out", str(full_disk / "c.rrd"), "--json")
     assert "no space left on the device" in _error(r)
