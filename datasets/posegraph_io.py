@@ -94,9 +94,11 @@ from calgraph.estimation.files import iter_lines, read_bytes, write_atomic
 from calgraph.estimation.geometry import matrices_from_quat_xyzw, quat_xyzw_from_matrices
 from calgraph.estimation.posegraph.graph import (
     OBSERVATION_TAGS,
-    Edge,
+    EdgeArrays,
+    EdgeList,
     Observation,
     PoseGraph,
+    PoseMap,
     Prior,
     check_information,
     landmark_key,
@@ -483,24 +485,22 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     dim = next(iter(dims))
     g = PoseGraph(dim=dim, unknown=unknown, comments=comments, source=str(p))
     present = buckets.tags()
-    vertex_line: dict[int, int] = {}
+    vblocks: list[tuple[NDArray[np.int64], FloatArray, NDArray[np.int64]]] = []
     for tag in (t for t in present if t in tags and t.startswith("VERTEX")):
         ids2, vals, lines = buckets.take(tag)
-        ln_list = lines.tolist()
         _check_ids(ids2, lines, p, tag)
-        ids = ids2[:, 0]
         if tag == "VERTEX3":
             R = _rpy_to_matrix(vals[:, 3:6])
             vals = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
         elif tag == "VERTEX_SE3:QUAT":
-            _check_quaternions(vals[:, 3:], ln_list, p, tag)
-        for r, (vid, ln) in enumerate(zip(ids.tolist(), ln_list, strict=True)):
-            if vid in vertex_line:
-                raise InputError(
-                    f"duplicate vertex id {vid} (first defined at line {vertex_line[vid]})", path=p, line=ln
-                )
-            vertex_line[vid] = ln
-            g.poses[vid] = vals[r]
+            _check_quaternions(vals[:, 3:], lines.tolist(), p, tag)
+        vblocks.append((ids2[:, 0], np.ascontiguousarray(vals, dtype=np.float64), lines))
+    if vblocks:
+        vids, vvals, vlines = (np.concatenate([blk[k] for blk in vblocks]) for k in range(3))
+        _check_unique_vertices(vids, vlines, p)
+        g.poses = PoseMap.from_arrays(vids, vvals)
+    del vblocks
+    edges = _EdgeColumns(dim)
     sources = 0
     for tag in (t for t in present if t in tags and not t.startswith("VERTEX")):
         sources += 1
@@ -526,22 +526,25 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
                 R = _rpy_to_matrix(vals[:, 3:6])
                 meas = np.concatenate([vals[:, :3], quat_xyzw_from_matrices(R)], axis=1)
                 info = _symmetric_from_upper(vals[:, 6:], 6, _IU6)
-            _add_edges(g, ij, np.ascontiguousarray(meas), info, lines, kernel_at, p)
+            edges.add(ij, np.ascontiguousarray(meas), info, lines, p)
     if city[0]:
         ij, meas, dropped = _city_edge2(p, *city)
         lines = np.asarray(city[1], dtype=np.int64)
         _check_ids(ij, lines, p, "EDGE2")
-        _add_edges(g, ij, meas, np.broadcast_to(_CITY_INFORMATION, (len(ij), 3, 3)), lines, kernel_at, p)
+        edges.add(ij, meas, np.broadcast_to(_CITY_INFORMATION, (len(ij), 3, 3)), lines, p)
         g.hypotheses_dropped = dropped
         sources += 1
-    if sources > 1:  # several edge tags: back to file order
-        g.edges.sort(key=lambda e: e.line)
-    _read_landmarks(g, buckets, present, p)
+    cols = edges.finish(sorted_by_line=sources > 1)  # several edge tags: back to file order
+    for ln, kern in kernel_at.items():  # the older form: the kernel of the edge on the line after it
+        r = int(np.searchsorted(cols.line, ln))
+        if r < len(cols) and cols.line[r] == ln:
+            cols.kernels[r] = kern
     for r, (name, param, ln) in kernel_of_edge.items():
-        if r >= len(g.edges):
-            raise InputError(f"kernel comment names edge {r}, but the file has {len(g.edges)} edges", path=p, line=ln)
-        e = g.edges[r]
-        g.edges[r] = Edge(e.i, e.j, e.measurement, e.information, (name, param), e.line)
+        if r >= len(cols):
+            raise InputError(f"kernel comment names edge {r}, but the file has {len(cols)} edges", path=p, line=ln)
+        cols.kernels[r] = (name, param)
+    g.edges = EdgeList.from_arrays(cols)
+    _read_landmarks(g, buckets, present, p)
     for ln, rest in fix_lines:
         toks = rest.split()
         if not toks:
@@ -558,47 +561,91 @@ def _read(path: str | os.PathLike[str], tags: dict[str, tuple[int, int]], check_
     return g
 
 
-def _add_edges(
-    g: PoseGraph,
-    ij: NDArray[np.int64],
-    meas: FloatArray,
-    info: FloatArray,
-    lines: NDArray[np.int64],
-    kernel_at: dict[int, tuple[str, float]],
-    p: Path,
-) -> None:
-    """Check one block of edges (information, self loops) and append them to ``g.edges``."""
-    ln_list = lines.tolist()
-    check_information(info, ln_list, p, blocks_only=True)
-    self_loop = ij[:, 0] == ij[:, 1]
-    if self_loop.any():
-        r = int(np.argmax(self_loop))
-        raise InputError(f"edge from vertex {ij[r, 0]} to itself", path=p, line=ln_list[r])
-    infos = _shared_rows(info)
-    g.edges.extend(
-        Edge(a, b, meas[r], infos[r], kernel_at.get(ln), ln)
-        for r, (a, b, ln) in enumerate(zip(ij[:, 0].tolist(), ij[:, 1].tolist(), ln_list, strict=True))
-    )
+def _check_unique_vertices(ids: NDArray[np.int64], lines: NDArray[np.int64], p: Path) -> None:
+    """:class:`InputError` at the first line (in reading order) whose vertex id was defined before."""
+    order = np.argsort(ids, kind="stable")
+    sid = ids[order]
+    rep = np.flatnonzero(sid[1:] == sid[:-1]) + 1
+    if rep.size:
+        k = int(order[rep].min())  # the first repeat
+        first = int(order[np.searchsorted(sid, ids[k])])  # stable: the earliest definition
+        raise InputError(
+            f"duplicate vertex id {int(ids[k])} (first defined at line {int(lines[first])})", path=p, line=int(lines[k])
+        )
 
 
-def _shared_rows(info: FloatArray) -> Sequence[FloatArray]:
-    """The (k, n, n) information matrices as k arrays, one read-only array per distinct matrix.
+class _EdgeColumns:
+    """The edge blocks of a file, checked and kept as arrays, joined into :class:`EdgeArrays` at the end."""
+
+    def __init__(self, dim: int) -> None:
+        self.dim = dim
+        self.blocks: list[tuple[NDArray[np.int64], FloatArray, FloatArray, NDArray[np.intp], NDArray[np.int64]]] = []
+
+    def add(self, ij: NDArray[np.int64], meas: FloatArray, info: FloatArray, lines: NDArray[np.int64], p: Path) -> None:
+        """Check one block of edges (information, self loops) and keep it."""
+        ln_list = lines.tolist()
+        check_information(info, ln_list, p, blocks_only=True)
+        self_loop = ij[:, 0] == ij[:, 1]
+        if self_loop.any():
+            r = int(np.argmax(self_loop))
+            raise InputError(f"edge from vertex {ij[r, 0]} to itself", path=p, line=ln_list[r])
+        table, index = _distinct_rows(info)
+        self.blocks.append((np.ascontiguousarray(ij), meas, table, index, lines))
+
+    def finish(self, *, sorted_by_line: bool) -> EdgeArrays:
+        """Every block as one :class:`EdgeArrays` (in file order if ``sorted_by_line``); identical
+        information matrices (bit for bit) shared by all their edges, read-only."""
+        if not self.blocks:
+            return EdgeArrays.of_edges([], self.dim)
+        offsets = np.cumsum([0] + [len(b[2]) for b in self.blocks])
+        ij = np.concatenate([b[0] for b in self.blocks])
+        meas = np.concatenate([b[1] for b in self.blocks])
+        table = np.concatenate([b[2] for b in self.blocks])
+        index = np.concatenate([b[3] + off for b, off in zip(self.blocks, offsets[:-1].tolist(), strict=True)])
+        lines = np.concatenate([b[4] for b in self.blocks])
+        several = len(self.blocks) > 1
+        self.blocks = []
+        if several and len(table) > 1:  # the same matrix in several blocks: one copy
+            u, inv = _unique_bitwise(table)
+            if len(u) < len(table):
+                table, index = u, inv[index]
+        if len(table) < len(index):
+            table.flags.writeable = False  # shared: a write to one edge's matrix must not change the others'
+        if sorted_by_line:
+            order = np.argsort(lines, kind="stable")
+            ij, meas, index, lines = ij[order], meas[order], index[order], lines[order]
+        return EdgeArrays(
+            np.ascontiguousarray(ij[:, 0]),
+            np.ascontiguousarray(ij[:, 1]),
+            np.ascontiguousarray(meas, dtype=np.float64),
+            table,
+            index.astype(np.intp, copy=False),
+            lines,
+            {},
+        )
+
+
+def _unique_bitwise(mats: FloatArray) -> tuple[FloatArray, NDArray[np.intp]]:
+    """``(distinct matrices, index of each input in them)``, matrices compared bit for bit (so -0.0 and
+    0.0 stay apart and a round trip writes what was read)."""
+    k = len(mats)
+    bits = np.ascontiguousarray(mats).reshape(k, -1).view(np.uint64)
+    _, first, inverse = np.unique(bits, axis=0, return_index=True, return_inverse=True)
+    return np.ascontiguousarray(mats[first]), inverse.reshape(-1).astype(np.intp)
+
+
+def _distinct_rows(info: FloatArray) -> tuple[FloatArray, NDArray[np.intp]]:
+    """A block's (k, n, n) information matrices as ``(table (u, n, n), index (k,))``.
 
     Most files give every edge one of a few information matrices (intel, kitti_00, sphere2500: one):
-    sharing them saves an array object per edge (a third of a 2-D graph's memory). Read-only, so that
-    a write to one edge's matrix cannot change the others'.
+    a table of the distinct ones and an index per edge saves a matrix per edge.
     """
     k = len(info)
-    if k < 64:
-        return list(info)
-    flat = info.reshape(k, -1)
-    uniq, inverse = np.unique(flat, axis=0, return_inverse=True)
-    if len(uniq) > k // 4:
-        return list(info)
-    mats = [np.array(u.reshape(info.shape[1:])) for u in uniq]
-    for mtx in mats:
-        mtx.flags.writeable = False
-    return [mats[r] for r in inverse.reshape(-1).tolist()]
+    if k >= 64:
+        u, inv = _unique_bitwise(info)
+        if len(u) <= k // 4:
+            return u, inv
+    return np.array(info, dtype=np.float64), np.arange(k, dtype=np.intp)
 
 
 def _read_landmarks(g: PoseGraph, buckets: _Buckets, present: list[str], p: Path) -> None:
@@ -665,8 +712,9 @@ def _read_landmarks(g: PoseGraph, buckets: _Buckets, present: list[str], p: Path
         ]
     priors.sort(key=lambda q: q.line)
     g.priors = priors
-    key_of_pose = set(g.vertex_ids())
-    clash = [v for v in g.landmark_ids() if landmark_key(v) in key_of_pose]
+    lids = g.landmark_ids()
+    keys = np.array([landmark_key(v) for v in lids], dtype=np.int64)
+    clash = [v for v, hit in zip(lids, np.isin(keys, g.vertex_id_array()).tolist(), strict=True) if hit] if lids else []
     if clash:
         raise InputError(f"landmark {clash[0]} has the same gtsam key as a pose (L({clash[0]}))", path=p)
 
@@ -709,9 +757,22 @@ def _atomic_write(path: str | os.PathLike[str], text: str) -> None:
     write_atomic(path, text, field="path")
 
 
-def _kernel_trailer(g: PoseGraph) -> list[str]:
+def _kernel_trailer(E: EdgeArrays) -> list[str]:
     """``# calgraph:kernel edge=K NAME PARAM`` for every edge with a kernel (written after the edges)."""
-    return [f"{_KERNEL_PREFIX} edge={k} {e.kernel[0]} {e.kernel[1]!r}" for k, e in enumerate(g.edges) if e.kernel]
+    return [f"{_KERNEL_PREFIX} edge={k} {name} {param!r}" for k, (name, param) in sorted(E.kernels.items())]
+
+
+def _vertex_rows(g: PoseGraph) -> tuple[list[int], FloatArray]:
+    """``(ids sorted, poses in that order)`` from the graph's columns (no per-pose objects)."""
+    ids, P = g.pose_arrays()
+    order = np.argsort(ids, kind="stable")
+    return ids[order].tolist(), P[order]
+
+
+def _edge_rows(E: EdgeArrays, order: tuple[NDArray[np.intp], NDArray[np.intp]]) -> list[list[float]]:
+    """The information entries of every edge in ``order`` (upper triangle or TORO's), as lists of floats."""
+    per_matrix = E.information[:, order[0], order[1]].tolist()
+    return [per_matrix[x] for x in E.information_index.tolist()]
 
 
 def _landmark_lines(g: PoseGraph) -> tuple[list[str], list[str]]:
@@ -755,12 +816,17 @@ def write_g2o(g: PoseGraph, path: str | os.PathLike[str]) -> None:
     """
     vtag, etag, iu = ("VERTEX_SE2", "EDGE_SE2", _IU3) if g.dim == 2 else ("VERTEX_SE3:QUAT", "EDGE_SE3:QUAT", _IU6)
     head, body = _landmark_lines(g)
-    lines = [f"{vtag} {v} {_fmt(g.poses[v].tolist())}" for v in sorted(g.poses)] + head
-    lines += [f"{etag} {e.i} {e.j} {_fmt(e.measurement.tolist())} {_fmt(e.information[iu].tolist())}" for e in g.edges]
+    E = g.edge_arrays()
+    vids, P = _vertex_rows(g)
+    lines = [f"{vtag} {v} {_fmt(p)}" for v, p in zip(vids, P.tolist(), strict=True)] + head
+    lines += [
+        f"{etag} {a} {b} {_fmt(z)} {_fmt(w)}"
+        for a, b, z, w in zip(E.i.tolist(), E.j.tolist(), E.measurement.tolist(), _edge_rows(E, iu), strict=True)
+    ]
     lines += body
     if g.fixed:
         lines.append("FIX " + " ".join(map(str, sorted(g.fixed))))
-    lines += list(g.comments) + _kernel_trailer(g)
+    lines += list(g.comments) + _kernel_trailer(E)
     _atomic_write(path, "\n".join(lines) + "\n")
 
 
@@ -773,22 +839,30 @@ def write_toro(g: PoseGraph, path: str | os.PathLike[str]) -> None:
     conversion (~1e-16).
     """
     head, body = _landmark_lines(g)
+    E = g.edge_arrays()
+    vids, P = _vertex_rows(g)
     if g.dim == 2:
-        lines = [f"VERTEX2 {v} {_fmt(g.poses[v].tolist())}" for v in sorted(g.poses)] + head
+        lines = [f"VERTEX2 {v} {_fmt(p)}" for v, p in zip(vids, P.tolist(), strict=True)] + head
         lines += [
-            f"EDGE2 {e.i} {e.j} {_fmt(e.measurement.tolist())} {_fmt(e.information[_TORO2].tolist())}" for e in g.edges
+            f"EDGE2 {a} {b} {_fmt(z)} {_fmt(w)}"
+            for a, b, z, w in zip(
+                E.i.tolist(), E.j.tolist(), E.measurement.tolist(), _edge_rows(E, _TORO2), strict=True
+            )
         ]
     else:
 
         def rpy(p: FloatArray) -> list[float]:
             return p[:3].tolist() + _matrix_to_rpy(matrices_from_quat_xyzw(p[3:])).tolist()
 
-        lines = [f"VERTEX3 {v} {_fmt(rpy(g.poses[v]))}" for v in sorted(g.poses)] + head
-        lines += [f"EDGE3 {e.i} {e.j} {_fmt(rpy(e.measurement))} {_fmt(e.information[_IU6].tolist())}" for e in g.edges]
+        lines = [f"VERTEX3 {v} {_fmt(rpy(p))}" for v, p in zip(vids, P, strict=True)] + head
+        lines += [
+            f"EDGE3 {a} {b} {_fmt(rpy(z))} {_fmt(w)}"
+            for a, b, z, w in zip(E.i.tolist(), E.j.tolist(), E.measurement, _edge_rows(E, _IU6), strict=True)
+        ]
     lines += body
     if g.fixed:
         lines.append("# FIX " + " ".join(map(str, sorted(g.fixed))))
-    lines += list(g.comments) + _kernel_trailer(g)
+    lines += list(g.comments) + _kernel_trailer(E)
     _atomic_write(path, "\n".join(lines) + "\n")
 
 

@@ -36,6 +36,13 @@ Model (:class:`PoseGraph`)
 - ``edge2_g2o_order``: how many TORO ``EDGE2`` lines had their information in
   g2o's order instead of TORO's (the reader tells them apart per line).
 
+Storage: a graph read from a file keeps its edges and poses as columns (:class:`EdgeList`,
+:class:`PoseMap`: a few arrays, no Python object per edge or pose), so that reading a large file
+costs about the size of its numbers. They behave as a list of :class:`Edge` and a dict of poses;
+the objects are made, once, when code first iterates them (or looks a pose up), and the graph
+then holds them as a plain list and dict do. :meth:`PoseGraph.edge_arrays` and
+:meth:`PoseGraph.pose_arrays` give the columns without making any object.
+
 An edge's information read from a file may be indefinite as a whole if its
 translation and rotation diagonal blocks are positive definite: the SE-Sync
 weights use only those blocks, and ``weights="file"`` rejects such an edge
@@ -46,9 +53,10 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Mapping, MutableMapping, MutableSequence, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,7 +66,10 @@ from calgraph.estimation.geometry import matrices_from_quat_xyzw, quat_xyzw_from
 
 __all__ = [
     "Edge",
+    "EdgeArrays",
+    "EdgeList",
     "PoseGraph",
+    "PoseMap",
     "check_information",
     "check_no_landmarks",
     "check_pose_only",
@@ -99,6 +110,243 @@ class Edge:
     information: FloatArray
     kernel: tuple[str, float] | None = None
     line: int = 0
+
+
+@dataclass(frozen=True)
+class EdgeArrays:
+    """The edges of a graph as columns (``m`` edges, ``u`` distinct information matrices).
+
+    ``i``, ``j``, ``line``: (m,) int64; ``measurement``: (m, 3) or (m, 7) (as :class:`Edge`);
+    ``information``: (u, n, n) and ``information_index``: (m,) the row of each edge's matrix in
+    it (files give most edges one of a few matrices); ``kernels``: edge index -> ``(name, parameter)``
+    for the edges that have one.
+    """
+
+    i: NDArray[np.int64]
+    j: NDArray[np.int64]
+    measurement: FloatArray
+    information: FloatArray
+    information_index: NDArray[np.intp]
+    line: NDArray[np.int64]
+    kernels: dict[int, tuple[str, float]]
+
+    def __len__(self) -> int:
+        return len(self.i)
+
+    def information_per_edge(self) -> FloatArray:
+        """(m, n, n): every edge's information matrix (a new array)."""
+        return np.asarray(self.information[self.information_index], dtype=np.float64)
+
+    @classmethod
+    def of_edges(cls, edges: Sequence[Edge], dim: int) -> EdgeArrays:
+        """The columns of a sequence of :class:`Edge` (copies)."""
+        m = len(edges)
+        d, n = (3, 3) if dim == 2 else (7, 6)
+        if m == 0:
+            return cls(
+                np.zeros(0, np.int64),
+                np.zeros(0, np.int64),
+                np.zeros((0, d)),
+                np.zeros((0, n, n)),
+                np.zeros(0, np.intp),
+                np.zeros(0, np.int64),
+                {},
+            )
+        return cls(
+            np.fromiter((e.i for e in edges), np.int64, m),
+            np.fromiter((e.j for e in edges), np.int64, m),
+            np.stack([np.asarray(e.measurement, dtype=float) for e in edges]),
+            np.stack([np.asarray(e.information, dtype=float) for e in edges]),
+            np.arange(m, dtype=np.intp),
+            np.fromiter((e.line for e in edges), np.int64, m),
+            {k: e.kernel for k, e in enumerate(edges) if e.kernel is not None},
+        )
+
+
+class EdgeList(MutableSequence[Edge]):
+    """The edges of a :class:`PoseGraph`: a list of :class:`Edge`, stored as :class:`EdgeArrays` until
+    the objects are needed.
+
+    Reading a file gives the columnar form; indexing one edge makes that :class:`Edge` (its
+    measurement a view of the column, so writes to it reach the graph); iterating, slicing or
+    changing the list makes every :class:`Edge` once and keeps them (a plain list from then on).
+    """
+
+    __slots__ = ("_cols", "_items")
+
+    def __init__(self, edges: Iterable[Edge] = ()):
+        self._items: list[Edge] | None = list(edges)
+        self._cols: EdgeArrays | None = None
+
+    @classmethod
+    def from_arrays(cls, cols: EdgeArrays) -> EdgeList:
+        """An edge list holding ``cols`` (no copy)."""
+        out = cls()
+        out._items, out._cols = None, cols
+        return out
+
+    @property
+    def columnar(self) -> bool:
+        """Whether the edges are still held as columns only (no :class:`Edge` objects made)."""
+        return self._items is None
+
+    def arrays(self, dim: int) -> EdgeArrays:
+        """The edges as columns: the stored ones (no copy) or made from the :class:`Edge` objects."""
+        if self._cols is not None:
+            return self._cols
+        return EdgeArrays.of_edges(self._list(), dim)
+
+    def _edge(self, r: int) -> Edge:
+        c = self._cols
+        assert c is not None
+        return Edge(
+            int(c.i[r]),
+            int(c.j[r]),
+            c.measurement[r],
+            c.information[c.information_index[r]],
+            c.kernels.get(r),
+            int(c.line[r]),
+        )
+
+    def _list(self) -> list[Edge]:
+        if self._items is None:
+            c = self._cols
+            assert c is not None
+            infos = list(c.information)  # one view per distinct matrix, shared by its edges
+            kernels: list[tuple[str, float] | None] = [None] * len(c)
+            for r, kern in c.kernels.items():
+                kernels[r] = kern
+            self._items = list(
+                map(
+                    Edge,
+                    c.i.tolist(),
+                    c.j.tolist(),
+                    c.measurement,
+                    [infos[x] for x in c.information_index.tolist()],
+                    kernels,
+                    c.line.tolist(),
+                )
+            )
+            self._cols = None
+        return self._items
+
+    def __len__(self) -> int:
+        return len(self._items) if self._items is not None else len(self._cols)  # type: ignore[arg-type]
+
+    @overload
+    def __getitem__(self, k: int) -> Edge: ...
+    @overload
+    def __getitem__(self, k: slice) -> list[Edge]: ...
+    def __getitem__(self, k: int | slice) -> Edge | list[Edge]:
+        if self._items is None and not isinstance(k, slice):
+            n = len(self)
+            r = k + n if k < 0 else k
+            if not 0 <= r < n:
+                raise IndexError("edge index out of range")
+            return self._edge(r)
+        return self._list()[k]
+
+    @overload
+    def __setitem__(self, k: int, v: Edge) -> None: ...
+    @overload
+    def __setitem__(self, k: slice, v: Iterable[Edge]) -> None: ...
+    def __setitem__(self, k: Any, v: Any) -> None:
+        self._list()[k] = v
+
+    def __delitem__(self, k: int | slice) -> None:
+        del self._list()[k]
+
+    def insert(self, index: int, value: Edge) -> None:
+        self._list().insert(index, value)
+
+    def __iter__(self) -> Iterator[Edge]:
+        return iter(self._list())
+
+    def sort(self, *, key: Any = None, reverse: bool = False) -> None:
+        self._list().sort(key=key, reverse=reverse)
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, (EdgeList, list)):
+            return list(self) == list(other)
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"EdgeList({len(self)} edges{', columnar' if self.columnar else ''})"
+
+
+class PoseMap(MutableMapping[int, FloatArray]):
+    """The poses of a :class:`PoseGraph`: a dict vertex id -> pose, stored as an id column and a pose
+    array until a pose is looked up.
+
+    Reading a file gives the columnar form; iterating the ids and ``len`` keep it; looking a pose
+    up (``poses[v]``, ``v in poses``, ``items()``) or changing the map makes the dict once (each pose
+    a view of the array) and keeps it.
+    """
+
+    __slots__ = ("_dict", "_ids", "_values")
+
+    def __init__(self, poses: Mapping[int, FloatArray] | Iterable[tuple[int, FloatArray]] = ()):
+        self._dict: dict[int, FloatArray] | None = dict(poses)
+        self._ids: NDArray[np.int64] | None = None
+        self._values: FloatArray | None = None
+
+    @classmethod
+    def from_arrays(cls, ids: NDArray[np.int64], values: FloatArray) -> PoseMap:
+        """Poses ``values[k]`` of the vertices ``ids[k]`` (ids distinct; no copy)."""
+        out = cls()
+        out._dict, out._ids, out._values = None, ids, values
+        return out
+
+    @property
+    def columnar(self) -> bool:
+        """Whether the poses are still held as columns only (no dict made)."""
+        return self._dict is None
+
+    def arrays(self, dim: int) -> tuple[NDArray[np.int64], FloatArray]:
+        """``(ids (n,), poses (n, 3) or (n, 7))`` in the map's order: the stored columns (no copy) or made."""
+        if self._dict is None:
+            assert self._ids is not None and self._values is not None
+            return self._ids, self._values
+        n = len(self._dict)
+        ids = np.fromiter(self._dict, np.int64, n)
+        vals = np.stack(list(self._dict.values())) if n else np.zeros((0, 3 if dim == 2 else 7))
+        return ids, np.asarray(vals, dtype=np.float64)
+
+    def _d(self) -> dict[int, FloatArray]:
+        if self._dict is None:
+            assert self._ids is not None and self._values is not None
+            self._dict = dict(zip(self._ids.tolist(), self._values, strict=True))
+            self._ids = self._values = None
+        return self._dict
+
+    def __getitem__(self, k: int) -> FloatArray:
+        return self._d()[k]
+
+    def __setitem__(self, k: int, v: FloatArray) -> None:
+        self._d()[k] = v
+
+    def __delitem__(self, k: int) -> None:
+        del self._d()[k]
+
+    def __iter__(self) -> Iterator[int]:
+        if self._dict is None:
+            assert self._ids is not None
+            return iter(self._ids.tolist())
+        return iter(self._dict)
+
+    def __len__(self) -> int:
+        if self._dict is None:
+            assert self._ids is not None
+            return len(self._ids)
+        return len(self._dict)
+
+    def __contains__(self, k: object) -> bool:
+        return k in self._d()
+
+    def __repr__(self) -> str:
+        return f"PoseMap({len(self)} poses{', columnar' if self.columnar else ''})"
 
 
 #: observation tag -> (dimension, kind, number of numeric fields after the ids (and the offset id))
@@ -181,8 +429,8 @@ class PoseGraph:
     """A pose graph: vertex poses, relative-pose edges, fixed ids (see the module docstring)."""
 
     dim: int
-    poses: dict[int, FloatArray] = field(default_factory=dict)
-    edges: list[Edge] = field(default_factory=list)
+    poses: MutableMapping[int, FloatArray] = field(default_factory=PoseMap)
+    edges: MutableSequence[Edge] = field(default_factory=EdgeList)
     fixed: set[int] = field(default_factory=set)
     unknown: list[tuple[int, str]] = field(default_factory=list)
     comments: list[str] = field(default_factory=list)
@@ -212,7 +460,9 @@ class PoseGraph:
         return sorted(set(self.landmarks) | {o.landmark for o in self.observations})
 
     def vertex_ids(self) -> list[int]:
-        """Every id that appears in a vertex or an edge, sorted."""
+        """Every id that appears in a vertex, an edge, an observation or a prior, sorted."""
+        if isinstance(self.edges, EdgeList) and self.edges.columnar:
+            return self.vertex_id_array().tolist()  # type: ignore[no-any-return]
         ids = set(self.poses)
         for e in self.edges:
             ids.add(e.i)
@@ -220,6 +470,38 @@ class PoseGraph:
         ids.update(o.pose for o in self.observations)
         ids.update(p.pose for p in self.priors)
         return sorted(ids)
+
+    def vertex_id_array(self) -> NDArray[np.int64]:
+        """(k,) :meth:`vertex_ids` as an array (made from the columns, without Python ints, when the
+        graph holds its edges as columns)."""
+        if not (isinstance(self.edges, EdgeList) and self.edges.columnar):
+            return np.array(self.vertex_ids(), dtype=np.int64)
+        parts = [np.fromiter(self.poses, np.int64, len(self.poses)), *self._edge_ids()]
+        parts.append(np.fromiter((o.pose for o in self.observations), np.int64, len(self.observations)))
+        parts.append(np.fromiter((p.pose for p in self.priors), np.int64, len(self.priors)))
+        return np.unique(np.concatenate(parts))
+
+    def _edge_ids(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """``(i (m,), j (m,))`` of the edges (the columns, or read from the :class:`Edge` objects)."""
+        if isinstance(self.edges, EdgeList) and self.edges.columnar:
+            E = self.edges.arrays(self.dim)
+            return E.i, E.j
+        m = len(self.edges)
+        return np.fromiter((e.i for e in self.edges), np.int64, m), np.fromiter((e.j for e in self.edges), np.int64, m)
+
+    def edge_arrays(self) -> EdgeArrays:
+        """The edges as columns (:class:`EdgeArrays`), without making :class:`Edge` objects if they are
+        stored as columns (a graph read from a file). Do not write into the arrays."""
+        if isinstance(self.edges, EdgeList):
+            return self.edges.arrays(self.dim)
+        return EdgeArrays.of_edges(self.edges, self.dim)
+
+    def pose_arrays(self) -> tuple[NDArray[np.int64], FloatArray]:
+        """``(ids (n,), poses (n, 3) or (n, 7))`` of the pose vertices, in the graph's order, without
+        making a dict if they are stored as columns. Do not write into the arrays."""
+        if isinstance(self.poses, PoseMap):
+            return self.poses.arrays(self.dim)
+        return PoseMap(self.poses).arrays(self.dim)
 
     def pose_matrix(self, vertex: int) -> FloatArray:
         """``T_world_vertex`` as a (3, 3) (2-D) or (4, 4) (3-D) homogeneous matrix."""
@@ -422,22 +704,29 @@ def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = 
         if not g.landmarks:
             raise InputError("pose graph has no edges", path=path)
         return  # a map (poses and landmarks, no measurements: gtsam's example_with_vertices.g2o); nothing to solve
-    if g.poses:
-        for e in g.edges:
-            for v in (e.i, e.j):
-                if v not in g.poses:
-                    raise InputError(
-                        f"edge refers to vertex {v}, which has no VERTEX line", path=path, line=e.line or None
-                    )
-        for o in g.observations:
-            if o.pose not in g.poses:
+    if len(g.poses):
+        pids = np.sort(g.pose_arrays()[0])
+
+        def missing(v: NDArray[np.int64]) -> NDArray[np.bool_]:
+            at = np.minimum(np.searchsorted(pids, v), len(pids) - 1)
+            return np.asarray(pids[at] != v)
+
+        E = g.edge_arrays()
+        bad_i, bad_j = missing(E.i), missing(E.j)
+        if bad_i.any() or bad_j.any():
+            r = int(np.argmax(bad_i | bad_j))  # the first such edge; its i before its j
+            v = int(E.i[r] if bad_i[r] else E.j[r])
+            raise InputError(
+                f"edge refers to vertex {v}, which has no VERTEX line", path=path, line=int(E.line[r]) or None
+            )
+        for group in (g.observations, g.priors):
+            if not group:
+                continue
+            bad = missing(np.fromiter((o.pose for o in group), np.int64, len(group)))
+            if bad.any():
+                o = group[int(np.argmax(bad))]
                 raise InputError(
                     f"{o.tag} refers to pose {o.pose}, which has no VERTEX line", path=path, line=o.line or None
-                )
-        for pr in g.priors:
-            if pr.pose not in g.poses:
-                raise InputError(
-                    f"{pr.tag} refers to pose {pr.pose}, which has no VERTEX line", path=path, line=pr.line or None
                 )
     for o in g.observations:
         if o.offset is not None and o.offset not in g.offsets:
@@ -457,23 +746,26 @@ def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = 
                 raise InputError(
                     f"{o.tag} refers to landmark {o.landmark}, which has no vertex line", path=path, line=o.line or None
                 )
-    ids = g.vertex_ids()
-    for f in g.fixed:
-        if g.poses and f not in g.poses:
-            raise InputError(f"FIX refers to vertex {f}, which has no VERTEX line", path=path)
+    if g.fixed and len(g.poses):
+        in_poses = set(g.pose_arrays()[0][np.isin(g.pose_arrays()[0], list(g.fixed))].tolist())
+        for f in g.fixed:
+            if f not in in_poses:
+                raise InputError(f"FIX refers to vertex {f}, which has no VERTEX line", path=path)
     if check_connected:
+        ids = g.vertex_id_array()
         # landmarks join the poses that see them (named -1 - id here, to keep them apart from pose ids)
-        lids = [-1 - v for v in g.landmark_ids()]
-        a = np.fromiter((e.i for e in g.edges), np.int64, len(g.edges))
-        b = np.fromiter((e.j for e in g.edges), np.int64, len(g.edges))
+        lids = -1 - np.array(g.landmark_ids(), dtype=np.int64)
+        E = g.edge_arrays()
+        a, b = E.i, E.j
         if g.observations:
             a = np.concatenate([a, np.fromiter((o.pose for o in g.observations), np.int64, len(g.observations))])
             b = np.concatenate(
                 [b, np.fromiter((-1 - o.landmark for o in g.observations), np.int64, len(g.observations))]
             )
-        comps = [ids + lids] if _one_component(np.array(sorted(ids + lids), dtype=np.int64), a, b) else None
+        nodes = np.unique(np.concatenate([ids, lids]))
+        comps = [nodes.tolist()] if _one_component(nodes, a, b) else None
         if comps is None:  # name the components (the slower, per-vertex way)
-            comps = connected_components(ids + lids, zip(a.tolist(), b.tolist(), strict=True))
+            comps = connected_components(ids.tolist() + lids.tolist(), zip(a.tolist(), b.tolist(), strict=True))
         anchored = {p.pose for p in g.priors}
         if len(comps) > 1 and not (anchored and all(anchored.intersection(c) for c in comps)):
 
@@ -491,7 +783,8 @@ def validate(g: PoseGraph, *, check_connected: bool = True, path: Path | None = 
 
 def odometry_edges(graph: PoseGraph) -> NDArray[np.bool_]:
     """(m,) True for edges between consecutive ids (odometry), False for loop closures."""
-    return np.array([abs(e.j - e.i) == 1 for e in graph.edges], dtype=bool)
+    E = graph.edge_arrays()
+    return np.asarray(np.abs(E.j - E.i) == 1, dtype=bool)
 
 
 def trajectory_positions(graph: PoseGraph, poses: dict[int, FloatArray]) -> FloatArray:
