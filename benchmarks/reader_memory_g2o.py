@@ -7,6 +7,9 @@ float written at full precision) is written until the file reaches ``--size-mb``
 process then reads it with :func:`calgraph.datasets.posegraph_io.read_g2o` and reports its peak
 resident set size (``getrusage``) before and after the read. "read / file" is the increase of the
 peak caused by reading (the parsed graph included) over the file's size: the target is at most 3.
+The graph keeps its edges and poses as columns; the last two columns are the peak and the time once
+every :class:`Edge` object and the pose dict are made (what code that iterates ``graph.edges`` does
+on first use).
 """
 
 from __future__ import annotations
@@ -30,7 +33,12 @@ t = time.perf_counter()
 g = read_g2o(sys.argv[1])
 dt = time.perf_counter() - t
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-print(json.dumps({"base": base, "peak": peak, "edges": len(g.edges), "poses": len(g.poses), "s": dt}))
+t = time.perf_counter()
+edges, poses = list(g.edges), dict(g.poses.items())  # what code that iterates the objects makes
+dt_obj = time.perf_counter() - t
+obj = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(json.dumps({"base": base, "peak": peak, "objects": obj, "edges": len(edges), "poses": len(poses), "s": dt,
+                  "s_objects": dt_obj}))
 """
 
 
@@ -80,8 +88,9 @@ def write_graph(path: Path, size_bytes: int, dim: int, seed: int = 0) -> tuple[i
 
 def g2o(size_mb: float, dims: list[int]) -> str:
     rows = [
-        "| file | size MB | poses | edges | peak RSS before read MB | peak RSS after read MB | read / file | read s |",
-        "| --- | --: | --: | --: | --: | --: | --: | --: |",
+        "| file | size MB | poses | edges | peak RSS before read MB | peak RSS after read MB | read / file | read s "
+        "| peak RSS with Edge objects MB | objects s |",
+        "| --- | --: | --: | --: | --: | --: | --: | --: | --: | --: |",
     ]
     with tempfile.TemporaryDirectory() as tmp:
         for dim in dims:
@@ -98,7 +107,8 @@ def g2o(size_mb: float, dims: list[int]) -> str:
             size = path.stat().st_size
             rows.append(
                 f"| generated {dim}-D g2o | {size / 1e6:.0f} | {m['poses']} | {m['edges']} | {m['base'] / 1e6:.0f} | "
-                f"{m['peak'] / 1e6:.0f} | {(m['peak'] - m['base']) / size:.2f} | {m['s']:.1f} |"
+                f"{m['peak'] / 1e6:.0f} | {(m['peak'] - m['base']) / size:.2f} | {m['s']:.1f} | "
+                f"{m['objects'] / 1e6:.0f} | {m['s_objects']:.1f} |"
             )
             print(rows[-1], file=sys.stderr, flush=True)
             path.unlink()
