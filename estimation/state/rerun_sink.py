@@ -293,9 +293,11 @@ class _PipeWriter:
             self._w = -1
 
     def _pump(self) -> None:
+        poll = select.poll()  # not select.select: no limit on the descriptor's number
+        poll.register(self._r, select.POLLIN)
         try:
             while True:
-                select.select([self._r], [], [])  # wait for data (or the end) without holding the lock
+                poll.poll()  # wait for data (or the end) without holding the lock
                 with self._lock:  # discard() cannot close the file in the middle of a write
                     if not self._dropping:
                         try:
