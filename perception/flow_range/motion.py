@@ -10,6 +10,7 @@ refinement needs. Everything is a pure function of arrays.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -302,6 +303,16 @@ def _pinhole_rays_kernel(K: FloatArray, h: int, w: int) -> tuple[FloatArray, Flo
     return dc, xy
 
 
+@functools.lru_cache(maxsize=8)
+def _pinhole_rays(K_bytes: bytes, h: int, w: int) -> tuple[FloatArray, FloatArray]:
+    """:func:`_pinhole_rays_kernel` for the float64 ``K`` given as bytes, kept for later calls.
+
+    The arrays are shared by those calls: nothing may write into them. (They are not flagged read-only:
+    numba compiles a kernel once more for read-only arguments.)
+    """
+    return _pinhole_rays_kernel(np.frombuffer(K_bytes, dtype=np.float64).reshape(3, 3).copy(), h, w)
+
+
 def _rays_and_jacobian(camera: CameraModel, shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
     """Unit rays (3, H, W) and either the projection Jacobian (2, 3, H, W) or, for a pinhole, (xn, yn) (2, H, W).
 
@@ -310,7 +321,7 @@ def _rays_and_jacobian(camera: CameraModel, shape: tuple[int, int]) -> tuple[Flo
     h, w = shape
     if isinstance(camera, PinholeCamera):
         # Normalised coordinates (xn, yn) = (x/z, y/z) stand in for the Jacobian (see _pinhole_flow_kernel).
-        return _pinhole_rays_kernel(np.asarray(camera.K, dtype=np.float64), h, w)
+        return _pinhole_rays(np.asarray(camera.K, dtype=np.float64).tobytes(), h, w)
     d = camera.rays(shape)
     J = np.ascontiguousarray(np.moveaxis(camera.projection_jacobian(d), (-2, -1), (0, 1)), dtype=np.float32)
     return np.ascontiguousarray(np.moveaxis(d, -1, 0), dtype=np.float32), J

@@ -43,6 +43,8 @@ def upsample_inverse_range(q_c: FloatArray, shape: tuple[int, int]) -> NDArray[n
     """
     h, w = shape
     good = np.isfinite(q_c) & (q_c > 0)
-    q_c = np.where(good, q_c, np.median(q_c[good]) if good.any() else 1.0).astype(np.float32)
+    if not good.all():  # the median only when a pixel needs it
+        q_c = np.where(good, q_c, np.median(q_c[good]) if good.any() else 1.0)
+    q_c = q_c.astype(np.float32)
     cols, rows = np.meshgrid(np.arange(w, dtype=np.float32) / 2, np.arange(h, dtype=np.float32) / 2)
     return cv2.remap(q_c, cols, rows, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)

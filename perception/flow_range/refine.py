@@ -99,6 +99,18 @@ def linearise(
     return (N, WNN, std), cos2_best
 
 
+def fill_value(inv_range: FloatArray) -> np.float32:
+    """The median of the finite positive values of ``inv_range`` (1 if none), float32.
+
+    Only pixels that are not finite and positive take it, so it is 1 (unused) when every pixel is
+    (the fine pyramid levels start from an upsampled range that is): the median is not computed then.
+    """
+    good = np.isfinite(inv_range) & (inv_range > 0)
+    if good.all() or not good.any():
+        return np.float32(1.0)
+    return np.float32(np.median(inv_range[good]))
+
+
 @device
 def _start_inverse_range(x: np.float32, q_lo: np.float32, fill: np.float32) -> np.float32:
     """The inverse range a step starts from: ``max(x, q_lo)``, or ``fill`` where ``x`` is not finite and > 0."""
@@ -115,6 +127,7 @@ def _landing(
     fill: np.float32,
     dc: FloatArray,
     T: FloatArray,
+    p: int,
     model: int,
     prm: FloatArray,
     i: int,
@@ -123,15 +136,16 @@ def _landing(
     w: int,
 ) -> tuple[float, float, bool]:
     """Pixel (col, row) of frame k where reference pixel (i, j) lands at the current range, and whether it is
-    inside frame k (float64; ``T`` (4, 4) maps reference-camera points into camera k).
+    inside frame k (float64; ``T[p]`` (4, 4) maps reference-camera points into camera k: the stack and an
+    index, as a view per pixel would cost a reference count).
 
     The range is ``1 / max(inv_range, q_lo)``, ``1 / fill`` where the inverse range is not finite and > 0.
     """
     r = np.float32(1.0) / _start_inverse_range(inv_range[i, j], q_lo, fill)
     d0, d1, d2 = dc[0, i, j], dc[1, i, j], dc[2, i, j]
-    X0 = r * (T[0, 0] * d0 + T[0, 1] * d1 + T[0, 2] * d2) + T[0, 3]
-    X1 = r * (T[1, 0] * d0 + T[1, 1] * d1 + T[1, 2] * d2) + T[1, 3]
-    X2 = r * (T[2, 0] * d0 + T[2, 1] * d1 + T[2, 2] * d2) + T[2, 3]
+    X0 = r * (T[p, 0, 0] * d0 + T[p, 0, 1] * d1 + T[p, 0, 2] * d2) + T[p, 0, 3]
+    X1 = r * (T[p, 1, 0] * d0 + T[p, 1, 1] * d1 + T[p, 1, 2] * d2) + T[p, 1, 3]
+    X2 = r * (T[p, 2, 0] * d0 + T[p, 2, 1] * d1 + T[p, 2, 2] * d2) + T[p, 2, 3]
     pc, pr = _project_at(model, prm, X0, X1, X2)
     inside = (pc >= 0) & (pc <= w - 1) & (pr >= 0) & (pr <= h - 1)  # False for NaN
     return pc, pr, inside
@@ -146,16 +160,28 @@ def _warp_maps(
     T_k_ref: FloatArray,
     model: int,
     prm: FloatArray,
+    gx: FloatArray,
+    gy: FloatArray,
     maps: FloatArray,
+    corr: NDArray[np.float64],
+    inside: NDArray[np.bool_],
 ) -> None:
-    """OpenCV remap maps (col, row) into ``maps`` (P, 2, H, W) float32: where each reference pixel lands in
-    every other frame k (``T_k_ref`` (P, 4, 4)) at the current range; 0 outside frame k."""
+    """Where each reference pixel lands in every other frame k (``T_k_ref`` (P, 4, 4)) at the current range.
+
+    Writes the OpenCV remap maps (col, row) into ``maps`` (P, 2, H, W) float32 (0 outside frame k), the
+    inside-frame-k mask into ``inside`` (P, H, W) and into ``corr`` (P, H, W) float64 the first-order
+    correction ``g_ref . (position - position rounded to 1/32 px)`` for OpenCV's rounding of the position.
+    """
     h, w = inv_range.shape
     for i in prange(h):
         for j in range(w):
             for p in range(T_k_ref.shape[0]):
-                pc, pr, inside = _landing(inv_range, q_lo, fill, dc, T_k_ref[p], model, prm, i, j, h, w)
-                if not inside:
+                pc, pr, ok = _landing(inv_range, q_lo, fill, dc, T_k_ref, p, model, prm, i, j, h, w)
+                fx = pc - np.rint(pc * 32.0) / 32.0
+                fy = pr - np.rint(pr * 32.0) / 32.0
+                corr[p, i, j] = gx[i, j] * fx + gy[i, j] * fy
+                inside[p, i, j] = ok
+                if not ok:
                     pc, pr = 0.0, 0.0
                 maps[p, 0, i, j] = pc
                 maps[p, 1, i, j] = pr
@@ -165,37 +191,22 @@ def _warp_maps(
 def _residual_terms(
     warped: FloatArray,
     s_ref: FloatArray,
-    gx: FloatArray,
-    gy: FloatArray,
-    N: FloatArray,
-    inv_range: FloatArray,
-    q_lo: np.float32,
-    fill: np.float32,
-    dc: FloatArray,
-    T_k_ref: FloatArray,
-    model: int,
-    prm: FloatArray,
-    out: FloatArray,
+    corr: NDArray[np.float64],
     inside: NDArray[np.bool_],
+    N: FloatArray,
+    out: FloatArray,
 ) -> None:
-    """``N e`` into ``out`` (P, H, W) float32 and the inside-frame-k mask into ``inside`` (P, H, W).
-
-    ``e`` is the warped frame (P, H, W) minus the reference, 0 outside frame k; OpenCV's remap rounds
-    the position to 1/32 px, the dropped part is put back to first order with the reference gradient.
-    """
+    """``N e`` into ``out`` (P, H, W) float32: ``e`` the warped frame (P, H, W) plus the rounding correction
+    ``corr`` (from :func:`_warp_maps`) minus the reference, 0 outside frame k."""
     h, w = s_ref.shape
     zero = np.float32(0.0)
     for i in prange(h):
-        for j in range(w):
-            for p in range(warped.shape[0]):
-                pc, pr, ok = _landing(inv_range, q_lo, fill, dc, T_k_ref[p], model, prm, i, j, h, w)
-                fx = pc - np.rint(pc * 32.0) / 32.0
-                fy = pr - np.rint(pr * 32.0) / 32.0
-                e = np.float32(warped[p, i, j] + (gx[i, j] * fx + gy[i, j] * fy)) - s_ref[i, j]
-                if not ok:
+        for p in range(warped.shape[0]):
+            for j in range(w):
+                e = np.float32(warped[p, i, j] + corr[p, i, j]) - s_ref[i, j]
+                if not inside[p, i, j]:
                     e = zero
                 out[p, i, j] = N[p, i, j] * e
-                inside[p, i, j] = ok
 
 
 @kernel
@@ -252,23 +263,23 @@ def gauss_newton_step(
     s_ref, gx_ref, gy_ref = pre[ref]
     h, w = s_ref.shape
     inv_range = np.ascontiguousarray(inv_range, dtype=np.float32)
-    good = inv_range[np.isfinite(inv_range) & (inv_range > 0)]
-    fill = np.float32(np.median(good)) if good.size else np.float32(1.0)
+    fill = fill_value(inv_range)
     q_lo32 = np.float32(q_lo)
     model, prm = _projection(camera, (h, w))
     N, WNN, std = lin
     n = len(pairs)
     maps = np.empty((n, 2, h, w), dtype=np.float32)
     T_k_ref = np.ascontiguousarray([pair.T_k_ref for pair in pairs], dtype=np.float64)
-    _warp_maps(inv_range, q_lo32, fill, dc, T_k_ref, model, prm, maps)
+    corr = np.empty((n, h, w), dtype=np.float64)
+    inside = np.empty((n, h, w), dtype=np.bool_)
+    _warp_maps(inv_range, q_lo32, fill, dc, T_k_ref, model, prm, gx_ref, gy_ref, maps, corr, inside)
     warped = np.empty((n, h, w), dtype=np.float32)
     for p, pair in enumerate(pairs):
         cv2.remap(
             pre[pair.k][0], maps[p, 0], maps[p, 1], cv2.INTER_LANCZOS4, dst=warped[p], borderMode=cv2.BORDER_REPLICATE
         )
     Ne = np.empty((n, h, w), dtype=np.float32)
-    inside = np.empty((n, h, w), dtype=np.bool_)
-    _residual_terms(warped, s_ref, gx_ref, gy_ref, N, inv_range, q_lo32, fill, dc, T_k_ref, model, prm, Ne, inside)
+    _residual_terms(warped, s_ref, corr, inside, N, Ne)
     WNe = np.empty((n, h, w), dtype=np.float32)
     for p in range(n):
         window.sum(Ne[p], out=WNe[p])
