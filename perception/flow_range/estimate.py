@@ -98,7 +98,12 @@ from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import CameraModel, as_transform
 from calgraph.perception.flow_range.closed_form import closed_form_inverse_range
 from calgraph.perception.flow_range.derivatives import _kernels, _prefilter, _Window, estimate_noise_sigma
-from calgraph.perception.flow_range.motion import CameraVelocity, _rays_and_jacobian, foe_sine, pair_motions
+from calgraph.perception.flow_range.motion import (
+    CameraVelocity,
+    _rays_and_jacobian,
+    pair_motions,
+    translation_directions,
+)
 from calgraph.perception.flow_range.pyramid import (
     PYR_DOWN_NOISE_GAIN,
     coarse_camera,
@@ -298,7 +303,6 @@ def range_from_flow(
 
     level = f"{w}x{h} px"
     # Closed form on the unwarped frames.
-    sin_foe_best = foe_sine(dc, pairs)
     inv_std: FloatArray | None
     if start is None:
         inv_range, inv_std, cos2_best = closed_form_inverse_range(
@@ -311,10 +315,12 @@ def range_from_flow(
 
     # Gauss-Newton: warp with the exact finite motion at the current inverse range, solve for the correction.
     outside = np.zeros((h, w), dtype=bool)
+    lin = None
     if iterations:
         q_lo = 1.0 / min(max_range_m, 1e6)
-        lin, cos2_best = linearise(gx_ref, gy_ref, pairs, window, var_It, cos2_best)
+        lin = linearise(gx_ref, gy_ref, pairs, window, var_It)
     for it in range(iterations):
+        assert lin is not None
         inv_range, inv_std, outside = gauss_newton_step(inv_range, q_lo, pre, ref, pairs, lin, dc, camera, window)
         if step is not None:
             step(f"{level}: warped step {it + 1}/{iterations}")
@@ -326,7 +332,9 @@ def range_from_flow(
         outside=outside,
         texture=window.sum(gx_ref**2 + gy_ref**2),
         cos2_best=cos2_best,
-        sin_foe_best=sin_foe_best,
+        aperture=None if lin is None else (lin[1], lin[3]),
+        rays=dc,
+        translations=translation_directions(pairs),
         var_g=var_g,
         margin=ker.radius + 1,  # the window near the edge sees replicated pixels: left to the confidence
         min_texture_sigmas=min_texture_sigmas,

@@ -36,7 +36,7 @@ __all__ = [
     "motion_field",
     "pair_motions",
     "stacked_flows",
-    "foe_sine",
+    "translation_directions",
 ]
 
 #: float64, or float32 for the images the estimator works on (image noise >> 1e-7)
@@ -261,27 +261,9 @@ def stacked_flows(pairs: Sequence[PairMotion]) -> FloatArray:
     return np.stack([p.flow for p in pairs])
 
 
-@kernel
-def _foe_sine_kernel(dc: FloatArray, vhat: FloatArray) -> FloatArray:
-    h, w = dc.shape[1], dc.shape[2]
-    out = np.empty((h, w), dtype=np.float64)
-    for i in prange(h):
-        for j in range(w):
-            best = 0.0
-            for p in range(vhat.shape[0]):
-                c = abs(dc[0, i, j] * vhat[p, 0] + dc[1, i, j] * vhat[p, 1] + dc[2, i, j] * vhat[p, 2])
-                best = max(best, np.sqrt(max(1.0 - c * c, 0.0)))
-            out[i, j] = best
-    return out
-
-
-def foe_sine(dc: FloatArray, pairs: Sequence[PairMotion]) -> FloatArray:
-    """(H, W) the largest, over the pairs, sine of the angle between each ray and the pair's translation, float64.
-
-    ``dc`` (3, H, W) unit rays. Near 0: the ray points at the focus of expansion (or contraction) of every pair.
-    """
-    vhat = np.array([p.velocity.v / np.linalg.norm(p.velocity.v) for p in pairs], dtype=np.float64).reshape(-1, 3)
-    return _foe_sine_kernel(dc, vhat)
+def translation_directions(pairs: Sequence[PairMotion]) -> FloatArray:
+    """(P, 3) float64: the unit translation of every pair (its focus of expansion or contraction lies along it)."""
+    return np.array([p.velocity.v / np.linalg.norm(p.velocity.v) for p in pairs], dtype=np.float64).reshape(-1, 3)
 
 
 @kernel

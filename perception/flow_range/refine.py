@@ -23,15 +23,17 @@ from calgraph.estimation.geometry import CameraModel
 from calgraph.perception.flow_range._jit import device, kernel, prange
 from calgraph.perception.flow_range.derivatives import _Window
 from calgraph.perception.flow_range.motion import PairMotion, _project_at, _projection, stacked_flows
-from calgraph.perception.flow_range.result import fuse_add, fuse_final, nan_to_num32
+from calgraph.perception.flow_range.result import fuse_add, fuse_final
 
 __all__ = ["Linearisation", "linearise", "gauss_newton_step"]
 
 #: float64, or float32 for the images the estimator works on (image noise >> 1e-7)
 FloatArray = NDArray[np.floating[Any]]
 
-#: Stacked over the pairs, each (P, H, W) float32: ``N = g_ref . u_trans_unit``, ``W[N^2]``, the correction std.
-Linearisation = tuple[FloatArray, FloatArray, FloatArray]
+#: Stacked over the pairs, each (P, H, W) float32: ``N = g_ref . u_trans_unit``, ``W[N^2]``, ``W2[N^2 var_It]``
+#: (the correction's std is ``sqrt(corr W2[N^2 var_It]) / W[N^2]``) and ``W[|g|^2 |u_trans_unit|^2]`` (the
+#: aperture cosine^2 is ``W[N^2] / W[|g|^2 |u|^2]``).
+Linearisation = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 
 
 @kernel
@@ -55,48 +57,20 @@ def _linearisation_terms(
                 out[p, 2, i, j] = (g0 * g0 + g1 * g1) * (b0 * b0 + b1 * b1)
 
 
-@kernel
-def _linearisation_std(
-    WNN: FloatArray, sums: FloatArray, corr: np.float32, cos2_best: FloatArray, std: FloatArray
-) -> None:
-    """Per pair ``std = sqrt(corr W2[N^2 var_It]) / W[N^2]`` into ``std`` (P, H, W); ``cos2_best`` raised to
-    ``W[N^2] / W[|g|^2 |u|^2]``. ``WNN`` (P, H, W) ``W[N^2]``, ``sums`` (P, 2, H, W): ``W2[N^2 var_It]``,
-    ``W[|g|^2 |u|^2]``."""
-    h, w = cos2_best.shape
-    for i in prange(h):
-        for j in range(w):
-            best = cos2_best[i, j]
-            for p in range(sums.shape[0]):
-                std[p, i, j] = np.sqrt(corr * sums[p, 0, i, j]) / WNN[p, i, j]
-                best = max(best, nan_to_num32(WNN[p, i, j] / sums[p, 1, i, j]))
-            cos2_best[i, j] = best
-
-
 def linearise(
-    gx_ref: FloatArray,
-    gy_ref: FloatArray,
-    pairs: Sequence[PairMotion],
-    window: _Window,
-    var_It: float,
-    cos2_best: FloatArray,
-) -> tuple[Linearisation, FloatArray]:
-    """The fixed linearisation of every pair at the reference gradient, and the updated best aperture cosine^2.
-
-    ``gx_ref``, ``gy_ref`` (H, W) float32; ``cos2_best`` (H, W) float32 is updated in place and returned.
-    """
+    gx_ref: FloatArray, gy_ref: FloatArray, pairs: Sequence[PairMotion], window: _Window, var_It: float
+) -> Linearisation:
+    """The fixed linearisation of every pair at the reference gradient (``gx_ref``, ``gy_ref`` (H, W) float32)."""
     h, w = gx_ref.shape
     n = len(pairs)
-    N, WNN, std = (np.empty((n, h, w), dtype=np.float32) for _ in range(3))
+    N, WNN, W2var, Wgu = (np.empty((n, h, w), dtype=np.float32) for _ in range(4))
     terms = np.empty((n, 3, h, w), dtype=np.float32)
-    sums = np.empty((n, 2, h, w), dtype=np.float32)
-    cos2_best = np.ascontiguousarray(cos2_best, dtype=np.float32)
     _linearisation_terms(gx_ref, gy_ref, stacked_flows(pairs), np.float32(var_It), N, terms)
     for p in range(n):
         window.sum(terms[p, 0], out=WNN[p])
-        window.sum_sq(terms[p, 1], out=sums[p, 0])
-        window.sum(terms[p, 2], out=sums[p, 1])
-    _linearisation_std(WNN, sums, np.float32(window.corr), cos2_best, std)
-    return (N, WNN, std), cos2_best
+        window.sum_sq(terms[p, 1], out=W2var[p])
+        window.sum(terms[p, 2], out=Wgu[p])
+    return N, WNN, W2var, Wgu
 
 
 def fill_value(inv_range: FloatArray) -> np.float32:
@@ -216,11 +190,15 @@ def _step_and_fuse(
     fill: np.float32,
     WNe: FloatArray,
     WNN: FloatArray,
-    std: FloatArray,
+    W2var: FloatArray,
+    corr: np.float32,
     inside: NDArray[np.bool_],
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """The corrections ``-W[N e] / W[N^2]`` of the pairs (P, H, W) fused where inside their frame, added to the
-    current inverse range; its std and the pixels outside every other frame."""
+    current inverse range; its std and the pixels outside every other frame.
+
+    A correction's std is ``sqrt(corr W2[N^2 var_It]) / W[N^2]`` (``W2var`` the window sums ``W2[N^2 var_It]``).
+    """
     n_pairs, h, w = WNe.shape
     q_new = np.empty((h, w), dtype=np.float32)
     inv_std = np.empty((h, w), dtype=np.float32)
@@ -235,7 +213,8 @@ def _step_and_fuse(
                 est = -WNe[p, i, j] / WNN[p, i, j]
                 if not inside[p, i, j]:
                     est = nan
-                num, den = fuse_add(num, den, est, std[p, i, j], one)
+                std = np.sqrt(corr * W2var[p, i, j]) / WNN[p, i, j]
+                num, den = fuse_add(num, den, est, std, one)
                 out = out & (not inside[p, i, j])
             delta, s = fuse_final(num, den, one)
             q_new[i, j] = one / r + delta
@@ -266,7 +245,7 @@ def gauss_newton_step(
     fill = fill_value(inv_range)
     q_lo32 = np.float32(q_lo)
     model, prm = _projection(camera, (h, w))
-    N, WNN, std = lin
+    N, WNN, W2var, _ = lin
     n = len(pairs)
     maps = np.empty((n, 2, h, w), dtype=np.float32)
     T_k_ref = np.ascontiguousarray([pair.T_k_ref for pair in pairs], dtype=np.float64)
@@ -283,4 +262,4 @@ def gauss_newton_step(
     WNe = np.empty((n, h, w), dtype=np.float32)
     for p in range(n):
         window.sum(Ne[p], out=WNe[p])
-    return _step_and_fuse(inv_range, q_lo32, fill, WNe, WNN, std, inside)
+    return _step_and_fuse(inv_range, q_lo32, fill, WNe, WNN, W2var, np.float32(window.corr), inside)

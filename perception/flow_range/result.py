@@ -158,16 +158,25 @@ def _masks_kernel(
     outside: NDArray[np.bool_],
     texture: Image,
     cos2_best: Image,
-    sin_foe_best: Image,
+    WNN: Image,
+    Wgu: Image,
+    rays: Image,
+    vhat: Image,
     thresholds: Image,
     sin_foe_min: float,
     margin: int,
-) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.uint16]]:
-    """Range, relative std, confidence (float64, from float32 arithmetic) and :class:`Invalid` bits per pixel.
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.uint16], FloatArray, FloatArray]:
+    """Range, relative std, confidence (float64, from float32 arithmetic), :class:`Invalid` bits, and the inverse
+    range and its std as float64, per pixel.
 
+    The best aperture cosine^2 is ``cos2_best`` raised to ``W[N^2] / W[|g|^2 |u|^2]`` of the warped steps' pairs
+    (``WNN``, ``Wgu`` (P, H, W), P = 0 without warped steps); the focus-of-expansion sine is the largest over the
+    pairs' unit translations ``vhat`` (P', 3) of the sine of their angle with the unit ``rays`` (3, H, W).
     ``thresholds`` float32: texture, aperture cosine^2, range, relative std.
     """
     h, w = inv_range.shape
+    inv64 = np.empty((h, w), dtype=np.float64)
+    std64 = np.empty((h, w), dtype=np.float64)
     range_m = np.empty((h, w), dtype=np.float64)
     rel_std = np.empty((h, w), dtype=np.float64)
     confidence = np.empty((h, w), dtype=np.float64)
@@ -178,6 +187,14 @@ def _masks_kernel(
     for i in prange(h):
         for j in range(w):
             q, s = inv_range[i, j], inv_std[i, j]
+            inv64[i, j], std64[i, j] = q, s
+            cos2 = cos2_best[i, j]
+            for p in range(WNN.shape[0]):
+                cos2 = max(cos2, nan_to_num32(WNN[p, i, j] / Wgu[p, i, j]))
+            sin_foe = 0.0
+            for p in range(vhat.shape[0]):
+                c = abs(rays[0, i, j] * vhat[p, 0] + rays[1, i, j] * vhat[p, 1] + rays[2, i, j] * vhat[p, 2])
+                sin_foe = max(sin_foe, np.sqrt(max(1.0 - c * c, 0.0)))
             # comparisons, not isfinite and and/or: the loop stays vectorisable; NaN compares False
             border = (i < margin) | (i >= h - margin) | (j < margin) | (j >= w - margin) | outside[i, j]
             finite = (abs(q) < inf) & (abs(s) < inf)
@@ -189,8 +206,8 @@ def _masks_kernel(
             bits = (
                 _BORDER * border
                 | _NO_TEXTURE * (texture[i, j] < tex_min)
-                | _APERTURE * (cos2_best[i, j] < cos2_min)
-                | _NEAR_FOE * (sin_foe_best[i, j] < sin_foe_min)
+                | _APERTURE * (cos2 < cos2_min)
+                | _NEAR_FOE * (sin_foe < sin_foe_min)
                 | _NONFINITE * (not finite)
                 | _NOT_POSITIVE * (finite & (q <= 0))
                 | _TOO_FAR * ((abs(r) < inf) & (r > range_max))
@@ -201,7 +218,7 @@ def _masks_kernel(
             conf = one / (one + (rs if abs(rs) < inf else zero))
             range_m[i, j] = r if bits == 0 else nan
             confidence[i, j] = conf if bits == 0 else zero
-    return range_m, rel_std, confidence, reasons
+    return range_m, rel_std, confidence, reasons, inv64, std64
 
 
 def assemble_result(
@@ -211,7 +228,9 @@ def assemble_result(
     outside: NDArray[np.bool_],
     texture: Image,
     cos2_best: Image,
-    sin_foe_best: Image,
+    aperture: tuple[Image, Image] | None,
+    rays: Image,
+    translations: Image,
     var_g: float,
     margin: int,
     min_texture_sigmas: float,
@@ -234,8 +253,14 @@ def assemble_result(
         (H, W) pixels that warped outside every other frame.
     texture
         (H, W) window sum of the squared reference gradient.
-    cos2_best, sin_foe_best
-        (H, W) best aperture cosine^2 and focus-of-expansion sine over the pairs.
+    cos2_best
+        (H, W) best aperture cosine^2 over the pairs of the closed form (zeros without it).
+    aperture
+        ``W[N^2]`` and ``W[|g|^2 |u_trans_unit|^2]`` (P, H, W) of the warped steps' pairs, or None without them:
+        their aperture cosine^2 ``W[N^2] / W[|g|^2 |u|^2]`` raises ``cos2_best``.
+    rays, translations
+        (3, H, W) unit rays and (P, 3) unit translations of the pairs: the focus-of-expansion sine of a pixel is
+        the largest over the pairs of the sine of the angle between its ray and the translation.
     var_g
         Noise variance of one gradient component.
     margin
@@ -256,14 +281,16 @@ def assemble_result(
             dtype=np.float32,  # compared in float32 like the float32 images
         )
     sin_foe_min = math.sin(math.radians(foe_min_deg))
-    range_m, rel_std, confidence, reasons = _masks_kernel(
-        inv_range, inv_std, outside, texture, cos2_best, sin_foe_best, thresholds, sin_foe_min, margin
+    h, w = inv_range.shape
+    WNN, Wgu = aperture if aperture is not None else (np.empty((0, h, w), dtype=np.float32),) * 2
+    range_m, rel_std, confidence, reasons, inv64, std64 = _masks_kernel(
+        inv_range, inv_std, outside, texture, cos2_best, WNN, Wgu, rays, translations, thresholds, sin_foe_min, margin
     )
     valid = reasons == 0
     return RangeResult(
         range_m=range_m,
-        inv_range_per_m=inv_range.astype(float),
-        inv_range_std_per_m=inv_std.astype(float),
+        inv_range_per_m=inv64,
+        inv_range_std_per_m=std64,
         rel_std=rel_std,
         confidence=confidence,
         valid=valid,
