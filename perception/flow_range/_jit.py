@@ -19,18 +19,22 @@ Every kernel of :mod:`calgraph.perception.flow_range` is compiled with :data:`ke
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
 
 import numba
 
-__all__ = ["CHUNK_ROWS", "kernel", "device", "prange"]
+__all__ = ["CHUNK_ROWS", "MIN_PIXELS_PER_THREAD", "kernel", "device", "prange", "threads_by_image_size"]
 
 prange = numba.prange
 
 #: image rows per chunk of a parallel loop
 CHUNK_ROWS = 8
+
+#: pixels per thread below which an image's kernels use fewer threads (see :func:`threads_by_image_size`)
+MIN_PIXELS_PER_THREAD = 1 << 17
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -53,3 +57,33 @@ def kernel(fn: F) -> F:
 
 #: decorator of a helper inlined into the kernels (the per-pixel maths shared by several kernels)
 device = numba.njit(cache=True, error_model="numpy", inline="always")
+
+
+@contextlib.contextmanager
+def _threads(n: int) -> Iterator[None]:
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(n, before)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
+
+def threads_by_image_size(fn: F) -> F:
+    """Run ``fn(frames, ...)`` (frames (..., H, W)) with at most ``H W / MIN_PIXELS_PER_THREAD`` of numba's threads.
+
+    Each kernel ends at a barrier that waits for its slowest thread; on a small image (a coarse pyramid level,
+    76,800 pixels at 320x240) a thread's share takes well under a millisecond, and on a loaded machine the
+    wait for a descheduled thread takes longer than the split saves. ``numba.set_num_threads`` is local to
+    the calling thread and restored on return; the results do not depend on the number of threads.
+    """
+
+    @functools.wraps(fn)
+    def run(frames: Any, *args: Any, **kwargs: Any) -> Any:
+        shape = getattr(frames, "shape", None)
+        if shape is None or len(shape) < 2:
+            return fn(frames, *args, **kwargs)
+        with _threads(int(shape[-1]) * int(shape[-2]) // MIN_PIXELS_PER_THREAD):
+            return fn(frames, *args, **kwargs)
+
+    return run  # type: ignore[return-value]

@@ -96,6 +96,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import CameraModel, as_transform
+from calgraph.perception.flow_range._jit import threads_by_image_size
 from calgraph.perception.flow_range.closed_form import closed_form_inverse_range
 from calgraph.perception.flow_range.derivatives import _kernels, _prefilter, _Window, estimate_noise_sigma
 from calgraph.perception.flow_range.motion import (
@@ -188,6 +189,7 @@ def check_motion_inputs(
     return Tw
 
 
+@threads_by_image_size
 def range_from_flow(
     frames: ArrayLike,
     camera: CameraModel,

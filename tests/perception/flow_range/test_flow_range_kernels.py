@@ -109,7 +109,10 @@ def test_fusion_matches_the_reference_on_float64_inputs_with_gaps():
         np.testing.assert_array_equal(a, b)
 
 
-def test_results_do_not_depend_on_the_number_of_threads():
+def test_results_do_not_depend_on_the_number_of_threads(monkeypatch):
+    from calgraph.perception.flow_range import _jit
+
+    monkeypatch.setattr(_jit, "MIN_PIXELS_PER_THREAD", 1)  # this small image on every thread
     frames, poses = _random_case(8, 64, 80)
     cam = _pinhole(64, 80, np.random.default_rng(8))
     before = numba.get_num_threads()
