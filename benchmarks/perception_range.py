@@ -14,8 +14,8 @@ Speed is measured with 1 and with 2 threads (``numba.set_num_threads`` for our k
 cost of the first call in a fresh process: compiling the kernels (empty numba cache) or loading
 them from the cache.
 
-Run: ``python benchmarks/perception_range.py [--quick]``; prints markdown tables
-and saves ``docs/img/perception_range.png``.
+Run: ``python benchmarks/perception_range.py [--quick] [--speed]``; prints markdown tables
+and saves ``docs/img/perception_range.png`` (``--speed``: only the speed table and the first-call costs).
 """
 
 from __future__ import annotations
@@ -34,7 +34,13 @@ import numpy as np
 
 from calgraph.datasets.flow_synth import make_sequence
 from calgraph.estimation.geometry import camera_model, invert_transform
-from calgraph.perception.flow_range import CameraVelocity, fuse_inverse_range, motion_field, range_from_flow
+from calgraph.perception.flow_range import (
+    MIN_PIXELS_PER_THREAD,
+    CameraVelocity,
+    fuse_inverse_range,
+    motion_field,
+    range_from_flow,
+)
 
 FRACTIONS = (0.25, 0.5, 0.75, 0.9)
 
@@ -120,18 +126,18 @@ from calgraph.perception.flow_range import range_from_flow
 t_import = time.perf_counter() - t0
 seq = make_sequence("spheres", seed=0, frames=3)
 cam = camera_model(K=seq.K)
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam)
-first = time.perf_counter() - t0
-t0 = time.perf_counter()
+first, first_cpu = time.perf_counter() - t0, time.process_time() - c0
+t0, c0 = time.perf_counter(), time.process_time()
 range_from_flow(seq.frames, cam, T_world_cam=seq.T_world_cam)
-print(t_import, first, time.perf_counter() - t0)
+print(t_import, first, time.perf_counter() - t0, first_cpu, time.process_time() - c0)
 """
 
 
-def first_call_costs() -> dict[str, tuple[float, float]]:
-    """One-off costs of a fresh process, s: (import, first call minus a later call), with an empty numba
-    cache (the kernels compile) and again with the cache it left (they load)."""
+def first_call_costs() -> dict[str, tuple[float, float, float]]:
+    """One-off costs of a fresh process, s: (import, first call minus a later call, the same in CPU time), with
+    an empty numba cache (the kernels compile) and again with the cache it left (they load)."""
     out = {}
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
@@ -139,8 +145,8 @@ def first_call_costs() -> dict[str, tuple[float, float]]:
             res = subprocess.run(
                 [sys.executable, "-c", _FIRST_CALL], env=env, capture_output=True, text=True, check=True
             )
-            t_import, first, later = (float(x) for x in res.stdout.split())
-            out[label] = (t_import, first - later)
+            t_import, first, later, first_cpu, later_cpu = (float(x) for x in res.stdout.split())
+            out[label] = (t_import, first - later, first_cpu - later_cpu)
     return out
 
 
@@ -151,11 +157,21 @@ def fmt(x: float) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one seed, fewer noise levels, smaller timing images")
+    ap.add_argument(
+        "--speed", action="store_true", help="only the table of speed and accuracy per method and the first-call costs"
+    )
     args = ap.parse_args()
     seeds = [0] if args.quick else [0, 1, 2]
     noises = [0.0, 0.005, 0.02] if args.quick else [0.0, 0.002, 0.005, 0.01, 0.02]
     print(f"# Range from image flow ({'quick' if args.quick else 'full'}: seeds {seeds}, 160x120 px, 1 px/frame)\n")
 
+    if not args.speed:
+        accuracy_tables(seeds, noises, args.quick)
+    speed_table(seeds, args.quick)
+
+
+def accuracy_tables(seeds: list[int], noises: list[float], quick: bool) -> None:
+    """The accuracy tables (by noise level, at matched share, by confidence decile, by image motion) and the plot."""
     rows_noise = []
     curves: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
     decile_err: list[list[float]] = []
@@ -268,6 +284,36 @@ def main() -> None:
         )
         print(f"| {pm:g} | " + " | ".join(cells) + " |")
 
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+        fr = np.linspace(0.05, 0.95, 19)
+        for ax, scene in zip(axes, ("planes", "spheres"), strict=True):
+            for method, label in (("ours", "range from flow (ours)"), ("dis", "DIS + triangulation")):
+                ys = [np.median([at_fraction(e, c, v, f) for e, c, v in curves[(scene, method)]]) for f in fr]
+                ax.plot(100 * fr, 100 * np.array(ys), marker="o", label=label)
+            ax.set_title(f"{scene}, noise 0.005")
+            ax.set_xlabel("share of pixels kept (most confident first), %")
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+        axes[0].set_ylabel("median relative range error, %")
+        axes[0].legend()
+        # a quick run does not replace the published figure
+        out = Path(__file__).resolve().parents[1] / ("benchmarks/out" if quick else "docs/img") / "perception_range.png"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.tight_layout()
+        fig.savefig(out, dpi=110)
+        print(f"\nPlot: docs/img/{out.name}")
+    except Exception as exc:  # pragma: no cover - plotting is optional
+        print(f"\n(no plot: {exc})")
+
+
+def speed_table(seeds: list[int], quick: bool) -> None:
+    """The table of speed (1 and 2 threads, interleaved with the peer) and accuracy per method; first-call costs."""
     # Speed and accuracy per preset: accuracy on the 160x120 scenes (noise 0.005), time at a larger size.
     presets = {
         "ours default (2 pairs, window, 2-level pyramid, 1 warped step per level)": dict(),
@@ -294,13 +340,13 @@ def main() -> None:
                 ok = np.isfinite(d_rng)
                 e = np.where(ok, np.abs(d_rng - truth) / truth, np.inf)
                 acc_rows[name].append((float(ok.mean()), float(np.median(e[ok])), at_fraction(e, d_conf, ok, 0.5)))
-    w, h = (320, 240) if args.quick else (640, 480)
+    w, h = (320, 240) if quick else (640, 480)
     seq = make_sequence("spheres", seed=0, width=w, height=h, frames=3, supersample=2)
     cam = camera_model(K=seq.K)
     mp = w * h / 1e6
     ref_name = "DIS medium flow + triangulation (2 pairs)"
     threads0 = (numba.get_num_threads(), cv2.getNumThreads())
-    repeats = 5 if args.quick else 9
+    repeats = 5 if quick else 9
     by_threads: dict[int, tuple[dict[str, list[float]], dict[str, list[float]]]] = {}
     for n_threads in (1, 2):
         numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
@@ -351,45 +397,15 @@ def main() -> None:
     load = os.getloadavg()
     print(
         f"\nThreads: numba ({numba.threading_layer()} layer) for our kernels and OpenCV for our filters and warps "
-        "and for the peer's DIS, set alike to 1 and to 2; the peer's triangulation is numpy (single-threaded). "
+        "and for the peer's DIS, set alike to 1 and to 2 (ours: at most one numba thread per "
+        f"{MIN_PIXELS_PER_THREAD} pixels of a pyramid level); the peer's triangulation is numpy (single-threaded). "
         f"{os.cpu_count()} cores; load average {load[0]:.1f} after the run."
     )
     print("\nOne-off cost of a fresh process (160x120 default call; time beyond a later call), s:\n")
-    print("| numba cache | import | first call |")
-    print("| --- | --- | --- |")
-    for label, (t_import, extra) in jit.items():
-        print(f"| {label} | {t_import:.2f} | {extra:.2f} |")
-
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        fr = np.linspace(0.05, 0.95, 19)
-        for ax, scene in zip(axes, ("planes", "spheres"), strict=True):
-            for method, label in (("ours", "range from flow (ours)"), ("dis", "DIS + triangulation")):
-                ys = [np.median([at_fraction(e, c, v, f) for e, c, v in curves[(scene, method)]]) for f in fr]
-                ax.plot(100 * fr, 100 * np.array(ys), marker="o", label=label)
-            ax.set_title(f"{scene}, noise 0.005")
-            ax.set_xlabel("share of pixels kept (most confident first), %")
-            ax.set_yscale("log")
-            ax.grid(True, which="both", alpha=0.3)
-        axes[0].set_ylabel("median relative range error, %")
-        axes[0].legend()
-        # a quick run does not replace the published figure
-        out = (
-            Path(__file__).resolve().parents[1]
-            / ("benchmarks/out" if args.quick else "docs/img")
-            / "perception_range.png"
-        )
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig.tight_layout()
-        fig.savefig(out, dpi=110)
-        print(f"\nPlot: docs/img/{out.name}")
-    except Exception as exc:  # pragma: no cover - plotting is optional
-        print(f"\n(no plot: {exc})")
+    print("| numba cache | import | first call | first call, CPU time |")
+    print("| --- | --- | --- | --- |")
+    for label, (t_import, extra, extra_cpu) in jit.items():
+        print(f"| {label} | {t_import:.2f} | {extra:.2f} | {extra_cpu:.2f} |")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from typing import Any, TypeVar
 
 import numba
 
-__all__ = ["CHUNK_ROWS", "MIN_PIXELS_PER_THREAD", "kernel", "device", "prange", "threads_by_image_size"]
+__all__ = ["CHUNK_ROWS", "MIN_PIXELS_PER_THREAD", "kernel", "serial", "device", "prange", "threads_by_image_size"]
 
 prange = numba.prange
 
@@ -54,6 +54,10 @@ def kernel(fn: F) -> F:
     run.compiled = compiled  # type: ignore[attr-defined]
     return run  # type: ignore[return-value]
 
+
+#: decorator of a pass that runs once per camera and image size (its result is kept): single-threaded, as a
+#: parallel kernel takes about twice as long to compile
+serial = numba.njit(cache=True, error_model="numpy", nogil=True)
 
 #: decorator of a helper inlined into the kernels (the per-pixel maths shared by several kernels)
 device = numba.njit(cache=True, error_model="numpy", inline="always")

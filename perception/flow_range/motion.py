@@ -27,7 +27,7 @@ from calgraph.estimation.geometry import (
     transform_from_twist,
     twist_from_transform,
 )
-from calgraph.perception.flow_range._jit import device, kernel, prange
+from calgraph.perception.flow_range._jit import device, kernel, prange, serial
 
 __all__ = [
     "MIN_TRANSLATION_M",
@@ -266,13 +266,13 @@ def translation_directions(pairs: Sequence[PairMotion]) -> FloatArray:
     return np.array([p.velocity.v / np.linalg.norm(p.velocity.v) for p in pairs], dtype=np.float64).reshape(-1, 3)
 
 
-@kernel
+@serial
 def _pinhole_rays_kernel(K: FloatArray, h: int, w: int) -> tuple[FloatArray, FloatArray]:
     dc = np.empty((3, h, w), dtype=np.float32)
     xy = np.empty((2, h, w), dtype=np.float32)
     one = np.float32(1.0)
     fx, sk, cx = np.float32(K[0, 0]), np.float32(K[0, 1]), np.float32(K[0, 2])
-    for i in prange(h):
+    for i in range(h):
         yn = np.float32((i - K[1, 2]) / K[1, 1])
         for j in range(w):
             xn = ((np.float32(j) - cx) - sk * yn) / fx
