@@ -10,6 +10,7 @@ refinement needs. Everything is a pure function of arrays.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,7 +27,7 @@ from calgraph.estimation.geometry import (
     transform_from_twist,
     twist_from_transform,
 )
-from calgraph.perception.flow_range._jit import device, kernel, prange
+from calgraph.perception.flow_range._jit import device, kernel, prange, serial
 
 __all__ = [
     "MIN_TRANSLATION_M",
@@ -35,7 +36,7 @@ __all__ = [
     "motion_field",
     "pair_motions",
     "stacked_flows",
-    "foe_sine",
+    "translation_directions",
 ]
 
 #: float64, or float32 for the images the estimator works on (image noise >> 1e-7)
@@ -260,36 +261,18 @@ def stacked_flows(pairs: Sequence[PairMotion]) -> FloatArray:
     return np.stack([p.flow for p in pairs])
 
 
-@kernel
-def _foe_sine_kernel(dc: FloatArray, vhat: FloatArray) -> FloatArray:
-    h, w = dc.shape[1], dc.shape[2]
-    out = np.empty((h, w), dtype=np.float64)
-    for i in prange(h):
-        for j in range(w):
-            best = 0.0
-            for p in range(vhat.shape[0]):
-                c = abs(dc[0, i, j] * vhat[p, 0] + dc[1, i, j] * vhat[p, 1] + dc[2, i, j] * vhat[p, 2])
-                best = max(best, np.sqrt(max(1.0 - c * c, 0.0)))
-            out[i, j] = best
-    return out
+def translation_directions(pairs: Sequence[PairMotion]) -> FloatArray:
+    """(P, 3) float64: the unit translation of every pair (its focus of expansion or contraction lies along it)."""
+    return np.array([p.velocity.v / np.linalg.norm(p.velocity.v) for p in pairs], dtype=np.float64).reshape(-1, 3)
 
 
-def foe_sine(dc: FloatArray, pairs: Sequence[PairMotion]) -> FloatArray:
-    """(H, W) the largest, over the pairs, sine of the angle between each ray and the pair's translation, float64.
-
-    ``dc`` (3, H, W) unit rays. Near 0: the ray points at the focus of expansion (or contraction) of every pair.
-    """
-    vhat = np.array([p.velocity.v / np.linalg.norm(p.velocity.v) for p in pairs], dtype=np.float64).reshape(-1, 3)
-    return _foe_sine_kernel(dc, vhat)
-
-
-@kernel
+@serial
 def _pinhole_rays_kernel(K: FloatArray, h: int, w: int) -> tuple[FloatArray, FloatArray]:
     dc = np.empty((3, h, w), dtype=np.float32)
     xy = np.empty((2, h, w), dtype=np.float32)
     one = np.float32(1.0)
     fx, sk, cx = np.float32(K[0, 0]), np.float32(K[0, 1]), np.float32(K[0, 2])
-    for i in prange(h):
+    for i in range(h):
         yn = np.float32((i - K[1, 2]) / K[1, 1])
         for j in range(w):
             xn = ((np.float32(j) - cx) - sk * yn) / fx
@@ -302,6 +285,16 @@ def _pinhole_rays_kernel(K: FloatArray, h: int, w: int) -> tuple[FloatArray, Flo
     return dc, xy
 
 
+@functools.lru_cache(maxsize=8)
+def _pinhole_rays(K_bytes: bytes, h: int, w: int) -> tuple[FloatArray, FloatArray]:
+    """:func:`_pinhole_rays_kernel` for the float64 ``K`` given as bytes, kept for later calls.
+
+    The arrays are shared by those calls: nothing may write into them. (They are not flagged read-only:
+    numba compiles a kernel once more for read-only arguments.)
+    """
+    return _pinhole_rays_kernel(np.frombuffer(K_bytes, dtype=np.float64).reshape(3, 3).copy(), h, w)
+
+
 def _rays_and_jacobian(camera: CameraModel, shape: tuple[int, int]) -> tuple[FloatArray, FloatArray]:
     """Unit rays (3, H, W) and either the projection Jacobian (2, 3, H, W) or, for a pinhole, (xn, yn) (2, H, W).
 
@@ -310,7 +303,7 @@ def _rays_and_jacobian(camera: CameraModel, shape: tuple[int, int]) -> tuple[Flo
     h, w = shape
     if isinstance(camera, PinholeCamera):
         # Normalised coordinates (xn, yn) = (x/z, y/z) stand in for the Jacobian (see _pinhole_flow_kernel).
-        return _pinhole_rays_kernel(np.asarray(camera.K, dtype=np.float64), h, w)
+        return _pinhole_rays(np.asarray(camera.K, dtype=np.float64).tobytes(), h, w)
     d = camera.rays(shape)
     J = np.ascontiguousarray(np.moveaxis(camera.projection_jacobian(d), (-2, -1), (0, 1)), dtype=np.float32)
     return np.ascontiguousarray(np.moveaxis(d, -1, 0), dtype=np.float32), J
