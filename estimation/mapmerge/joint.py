@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from calgraph.estimation.errors import DegenerateError
 from calgraph.estimation.geometry import so3_exp, so3_log, transform_from_rt
@@ -251,8 +251,14 @@ class JointState:
         return st
 
 
+def _chi2_ppf(p: float, dof: int) -> float:
+    """The chi-square quantile, ``scipy.stats.chi2.ppf(p, dof)`` bit for bit (its own formula), without
+    importing scipy.stats (about 0.5 s, paid by every ``calgraph demo`` and ``calgraph mapmerge`` run)."""
+    return float(2.0 * gammaincinv(0.5 * dof, p))
+
+
 def _gate(dof: int, p: float) -> float:
-    return float(chi2.ppf(p, max(dof, 1))) if dof > 0 else 0.0
+    return _chi2_ppf(p, max(dof, 1)) if dof > 0 else 0.0
 
 
 def _candidates(
@@ -699,7 +705,7 @@ def _search_sets(
     per_anchor = int(np.clip(np.ceil(cfg.max_sets / max(len(anchors), 1)), cfg.sets_per_anchor, 16))
     tree = cKDTree(a.points[allowed_a, :dP])
     allowed_idx = np.flatnonzero(allowed_a)
-    gate_sets = chi2.ppf(0.999, k * (k - 1) // 2 + (k - 1 if mode == "4dof" else 0))
+    gate_sets = _chi2_ppf(0.999, k * (k - 1) // 2 + (k - 1 if mode == "4dof" else 0))
     n_sets = 0
     batch = max(2, int(np.ceil(cfg.sets_per_round / per_anchor)))
     extended_T: list[FloatArray] = [r.estimate()[0] for r in results if r.solvable()]
@@ -767,7 +773,7 @@ def _search_sets(
         if prior is not None:
             Pi = np.linalg.inv(prior[1] * 4.0)  # the prior's gate, widened for the minimal set's own error
             e = np.array([left_error(prior[0], Th, mode) for Th in T])
-            keep = np.einsum("hi,ij,hj->h", e, Pi, e) <= chi2.ppf(0.9999, p)
+            keep = np.einsum("hi,ij,hj->h", e, Pi, e) <= _chi2_ppf(0.9999, p)
             T, HA_, HB_ = T[keep], HA_[keep], HB_[keep]
         if len(T) == 0:
             continue
