@@ -337,6 +337,12 @@ def clustering_stage(
                     continue
                 centre_list.append(centre)
                 view_list.append(int(np.bincount(a.point_view[sel]).argmax()))
+        if not centre_list:
+            raise DegenerateError(
+                f"the object map of area {a.name}",
+                f"clustering found no object (of {len(keep)} mountain peaks with >= 30 points, none gave a sphere "
+                f"of radius {r} m fitted by >= {min_points} points within {max_misfit_m} m)",
+            )
         centres = np.array(centre_list).reshape(-1, 3)
         views = np.array(view_list, dtype=np.int64)
         log_clusters(state, plane, c, prefix=f"perception/cluster/{a.name}", centers=centres[:, :2])
@@ -488,25 +494,38 @@ def _chain_perturbations(
 ) -> FloatArray:
     """(S, V, 3, 3) planar maps ``E = T_map_view' T_map_view^-1`` of odometry noise along the chain from
     base pose ``origin`` to each view: how a point seen from a view moves in the map frame when the
-    odometry increments since the map's origin are off by their 1-sigma noise (sampled)."""
+    odometry increments since the map's origin are off by their 1-sigma noise (sampled).
+
+    All samples' chains are composed at once (the same operations as :func:`compose_planar`, on arrays)."""
     last = int(views.max())
     incs = world.base_odom[origin:last]
     noise = rng.normal(0.0, 1.0, (n_samples, len(incs), 3)) * world.odom_sigma
-    out = np.empty((n_samples, len(views), 3, 3))
     nominal = [np.zeros(3)]
     for d in incs:
         nominal.append(compose_planar(nominal[-1], d))
-    for s in range(n_samples):
-        pose = np.zeros(3)
-        chain = [pose]
-        for d, e in zip(incs, noise[s], strict=True):
-            pose = compose_planar(pose, d + e)
-            chain.append(pose)
-        for v, k in enumerate(views):
-            Tn = planar_pose_matrix(nominal[int(k) - origin])[np.ix_([0, 1, 3], [0, 1, 3])]
-            Tp = planar_pose_matrix(chain[int(k) - origin])[np.ix_([0, 1, 3], [0, 1, 3])]
-            out[s, v] = Tp @ np.linalg.inv(Tn)
-    return out
+    at = np.asarray(views, dtype=np.int64) - origin
+    pose = np.zeros((n_samples, 3))
+    chain = np.empty((len(incs) + 1, n_samples, 3))
+    chain[0] = pose
+    for k in range(len(incs)):
+        b = incs[k] + noise[:, k]
+        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        yaw = np.arctan2(np.sin(pose[:, 2] + b[:, 2]), np.cos(pose[:, 2] + b[:, 2]))
+        pose = np.stack([pose[:, 0] + c * b[:, 0] - s * b[:, 1], pose[:, 1] + s * b[:, 0] + c * b[:, 1], yaw], axis=1)
+        chain[k + 1] = pose
+    Tn_inv = np.linalg.inv(_planar3(np.array([nominal[int(i)] for i in at])))  # (V, 3, 3)
+    Tp = _planar3(chain[at].transpose(1, 0, 2))  # (S, V, 3, 3)
+    return Tp @ Tn_inv
+
+
+def _planar3(p: FloatArray) -> FloatArray:
+    """(..., 3, 3) homogeneous 2-D transforms of planar poses ``p`` (..., 3) ``(x, y, yaw)``."""
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    T = np.zeros((*p.shape[:-1], 3, 3))
+    T[..., 0, 0], T[..., 0, 1], T[..., 0, 2] = c, -s, p[..., 0]
+    T[..., 1, 0], T[..., 1, 1], T[..., 1, 2] = s, c, p[..., 1]
+    T[..., 2, 2] = 1.0
+    return T
 
 
 def odometry_chain_covariance(world: DemoWorld, i: int, j: int) -> FloatArray:
