@@ -273,8 +273,14 @@ def clustering_stage(
     min_points: int = 100,
     max_misfit_m: float = 0.08,
     max_see_through: float = 0.15,
+    max_height_off_r: float = 0.5,
 ) -> StageReport:
-    """Mountain method (seeding FCM) on each area's object points: the object centres become its map."""
+    """Mountain method (seeding FCM) on each area's object points: the object centres become its map.
+
+    A sphere fit is kept when ``min_points`` raw points lie on it, their median distance from its surface is
+    at most ``max_misfit_m``, its centre is within ``max_height_off_r`` radii of the height of an object
+    standing on the floor, and the cameras see through it for at most ``max_see_through`` of its points.
+    """
     t0 = time.perf_counter()
     errors = []
     found = []
@@ -328,6 +334,10 @@ def clustering_stage(
                 # a cluster that is not a sphere of that radius (floor noise, range outliers) fits badly
                 misfit = float(np.median(np.abs(np.linalg.norm(a.points[sel] - centre, axis=1) - r)))
                 if misfit > max_misfit_m:
+                    continue
+                # the objects stand on the floor: a sphere whose centre is more than max_height_off_r radii
+                # above or below the height r is a fit to stray points, not an object
+                if abs(centre[2] - r) > max_height_off_r * r:
                     continue
                 # a sphere that the cameras see through is not there (a fit to stray points between
                 # two objects): the rays of the points behind it would have ended on its surface.
