@@ -106,8 +106,8 @@ class AreaMap:
     ``T_map_cam`` (V, 4, 4) the reference camera of each view (estimated: odometry and the
     calibrated X); ``points`` (N, 3) and ``point_view`` (N,) the object points (above the floor);
     ``T_world_map_true`` (4, 4) the true pose of the map frame (for evaluation only); after
-    clustering, ``local_map`` its object centres and ``center_truth`` (M,) the index of the true
-    object nearest each centre (for evaluation only).
+    clustering, ``local_map`` its object centres, ``center_truth`` (M,) the index of the true
+    object nearest each centre and ``center_error_m`` (M,) its distance from it (for evaluation only).
     """
 
     name: str
@@ -120,6 +120,7 @@ class AreaMap:
     valid_fractions: list[float]
     local_map: LocalMap | None = None
     center_truth: NDArray[np.int64] | None = None
+    center_error_m: FloatArray | None = None
 
 
 @dataclass
@@ -376,6 +377,7 @@ def clustering_stage(
         nearest = d.argmin(axis=1)
         e = d[np.arange(len(centres)), nearest]
         a.center_truth = nearest.astype(np.int64)
+        a.center_error_m = e
         errors.append(e)
         found.append(len(centres))
         objects += [
@@ -465,9 +467,14 @@ def mapmerge_stage(world: DemoWorld, areas: list[AreaMap], state: SharedState) -
     T_true = invert_transform(a.T_world_map_true) @ b.T_world_map_true
     rot, trans = pose_error(result.T_a_b, T_true)
     prot, ptrans = pose_error(prior, T_true)
-    # a match is wrong when its two centres are nearest to different true objects
-    ta, tb = a.center_truth, b.center_truth
-    wrong = sum(int(ta[i] != tb[j]) for i, j in result.matches) if ta is not None and tb is not None else -1
+    # a match is wrong when its two centres are nearest to different true objects, or when either centre is
+    # farther than one radius from every true object (a fit to stray points, not an object)
+    ta, tb, ea, eb = a.center_truth, b.center_truth, a.center_error_m, b.center_error_m
+    r = world.object_radius_m
+    if ta is not None and tb is not None and ea is not None and eb is not None:
+        wrong = sum(int(ta[i] != tb[j] or ea[i] > r or eb[j] > r) for i, j in result.matches)
+    else:
+        wrong = -1
     metrics = {
         "matches": float(len(result.matches)),
         "wrong_matches": float(wrong),
