@@ -106,8 +106,8 @@ class AreaMap:
     ``T_map_cam`` (V, 4, 4) the reference camera of each view (estimated: odometry and the
     calibrated X); ``points`` (N, 3) and ``point_view`` (N,) the object points (above the floor);
     ``T_world_map_true`` (4, 4) the true pose of the map frame (for evaluation only); after
-    clustering, ``local_map`` its object centres and ``center_truth`` (M,) the index of the true
-    object nearest each centre (for evaluation only).
+    clustering, ``local_map`` its object centres, ``center_truth`` (M,) the index of the true
+    object nearest each centre and ``center_error_m`` (M,) its distance from it (for evaluation only).
     """
 
     name: str
@@ -120,6 +120,7 @@ class AreaMap:
     valid_fractions: list[float]
     local_map: LocalMap | None = None
     center_truth: NDArray[np.int64] | None = None
+    center_error_m: FloatArray | None = None
 
 
 @dataclass
@@ -273,8 +274,14 @@ def clustering_stage(
     min_points: int = 100,
     max_misfit_m: float = 0.08,
     max_see_through: float = 0.15,
+    max_height_off_r: float = 0.5,
 ) -> StageReport:
-    """Mountain method (seeding FCM) on each area's object points: the object centres become its map."""
+    """Mountain method (seeding FCM) on each area's object points: the object centres become its map.
+
+    A sphere fit is kept when ``min_points`` raw points lie on it, their median distance from its surface is
+    at most ``max_misfit_m``, its centre is within ``max_height_off_r`` radii of the height of an object
+    standing on the floor, and the cameras see through it for at most ``max_see_through`` of its points.
+    """
     t0 = time.perf_counter()
     errors = []
     found = []
@@ -329,6 +336,10 @@ def clustering_stage(
                 misfit = float(np.median(np.abs(np.linalg.norm(a.points[sel] - centre, axis=1) - r)))
                 if misfit > max_misfit_m:
                     continue
+                # the objects stand on the floor: a sphere whose centre is more than max_height_off_r radii
+                # above or below the height r is a fit to stray points, not an object
+                if abs(centre[2] - r) > max_height_off_r * r:
+                    continue
                 # a sphere that the cameras see through is not there (a fit to stray points between
                 # two objects): the rays of the points behind it would have ended on its surface.
                 # Tested with a sphere of 0.8 r, so that a centre a few cm off still passes.
@@ -337,6 +348,12 @@ def clustering_stage(
                     continue
                 centre_list.append(centre)
                 view_list.append(int(np.bincount(a.point_view[sel]).argmax()))
+        if not centre_list:
+            raise DegenerateError(
+                f"the object map of area {a.name}",
+                f"clustering found no object (of {len(keep)} mountain peaks with >= 30 points, none gave a sphere "
+                f"of radius {r} m fitted by >= {min_points} points within {max_misfit_m} m)",
+            )
         centres = np.array(centre_list).reshape(-1, 3)
         views = np.array(view_list, dtype=np.int64)
         log_clusters(state, plane, c, prefix=f"perception/cluster/{a.name}", centers=centres[:, :2])
@@ -360,6 +377,7 @@ def clustering_stage(
         nearest = d.argmin(axis=1)
         e = d[np.arange(len(centres)), nearest]
         a.center_truth = nearest.astype(np.int64)
+        a.center_error_m = e
         errors.append(e)
         found.append(len(centres))
         objects += [
@@ -449,9 +467,14 @@ def mapmerge_stage(world: DemoWorld, areas: list[AreaMap], state: SharedState) -
     T_true = invert_transform(a.T_world_map_true) @ b.T_world_map_true
     rot, trans = pose_error(result.T_a_b, T_true)
     prot, ptrans = pose_error(prior, T_true)
-    # a match is wrong when its two centres are nearest to different true objects
-    ta, tb = a.center_truth, b.center_truth
-    wrong = sum(int(ta[i] != tb[j]) for i, j in result.matches) if ta is not None and tb is not None else -1
+    # a match is wrong when its two centres are nearest to different true objects, or when either centre is
+    # farther than one radius from every true object (a fit to stray points, not an object)
+    ta, tb, ea, eb = a.center_truth, b.center_truth, a.center_error_m, b.center_error_m
+    r = world.object_radius_m
+    if ta is not None and tb is not None and ea is not None and eb is not None:
+        wrong = sum(int(ta[i] != tb[j] or ea[i] > r or eb[j] > r) for i, j in result.matches)
+    else:
+        wrong = -1
     metrics = {
         "matches": float(len(result.matches)),
         "wrong_matches": float(wrong),
@@ -488,25 +511,38 @@ def _chain_perturbations(
 ) -> FloatArray:
     """(S, V, 3, 3) planar maps ``E = T_map_view' T_map_view^-1`` of odometry noise along the chain from
     base pose ``origin`` to each view: how a point seen from a view moves in the map frame when the
-    odometry increments since the map's origin are off by their 1-sigma noise (sampled)."""
+    odometry increments since the map's origin are off by their 1-sigma noise (sampled).
+
+    All samples' chains are composed at once (the same operations as :func:`compose_planar`, on arrays)."""
     last = int(views.max())
     incs = world.base_odom[origin:last]
     noise = rng.normal(0.0, 1.0, (n_samples, len(incs), 3)) * world.odom_sigma
-    out = np.empty((n_samples, len(views), 3, 3))
     nominal = [np.zeros(3)]
     for d in incs:
         nominal.append(compose_planar(nominal[-1], d))
-    for s in range(n_samples):
-        pose = np.zeros(3)
-        chain = [pose]
-        for d, e in zip(incs, noise[s], strict=True):
-            pose = compose_planar(pose, d + e)
-            chain.append(pose)
-        for v, k in enumerate(views):
-            Tn = planar_pose_matrix(nominal[int(k) - origin])[np.ix_([0, 1, 3], [0, 1, 3])]
-            Tp = planar_pose_matrix(chain[int(k) - origin])[np.ix_([0, 1, 3], [0, 1, 3])]
-            out[s, v] = Tp @ np.linalg.inv(Tn)
-    return out
+    at = np.asarray(views, dtype=np.int64) - origin
+    pose = np.zeros((n_samples, 3))
+    chain = np.empty((len(incs) + 1, n_samples, 3))
+    chain[0] = pose
+    for k in range(len(incs)):
+        b = incs[k] + noise[:, k]
+        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        yaw = np.arctan2(np.sin(pose[:, 2] + b[:, 2]), np.cos(pose[:, 2] + b[:, 2]))
+        pose = np.stack([pose[:, 0] + c * b[:, 0] - s * b[:, 1], pose[:, 1] + s * b[:, 0] + c * b[:, 1], yaw], axis=1)
+        chain[k + 1] = pose
+    Tn_inv = np.linalg.inv(_planar3(np.array([nominal[int(i)] for i in at])))  # (V, 3, 3)
+    Tp = _planar3(chain[at].transpose(1, 0, 2))  # (S, V, 3, 3)
+    return Tp @ Tn_inv
+
+
+def _planar3(p: FloatArray) -> FloatArray:
+    """(..., 3, 3) homogeneous 2-D transforms of planar poses ``p`` (..., 3) ``(x, y, yaw)``."""
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    T = np.zeros((*p.shape[:-1], 3, 3))
+    T[..., 0, 0], T[..., 0, 1], T[..., 0, 2] = c, -s, p[..., 0]
+    T[..., 1, 0], T[..., 1, 1], T[..., 1, 2] = s, c, p[..., 1]
+    T[..., 2, 2] = 1.0
+    return T
 
 
 def odometry_chain_covariance(world: DemoWorld, i: int, j: int) -> FloatArray:
