@@ -103,6 +103,12 @@ class MatchConfig:
         Minimal sets of A drawn at most (over all anchors, at least ``sets_per_anchor`` each).
     joint_set_points
         At most this many points of B (a seeded random subset of the precise ones) are matched to A's sets.
+    vote_neighbours, vote_seeds, vote_extend, vote_budget
+        The pair-vote search (tried first): each point's nearest neighbours form the pairs that vote,
+        the best-voted correspondences are the seeds, at most ``vote_extend`` of their consistent
+        cliques are extended, and more than ``vote_budget`` agreeing pair matches skip it.
+    vote_fallback
+        When the pair-vote search does not explain the overlap, also run the minimal-set search.
     """
 
     evaluation: str = "gradual"
@@ -141,6 +147,14 @@ class MatchConfig:
     extend_per_round: int = 6
     max_tuples_per_set: int = 400
     joint_set_points: int = 300
+    vote_neighbours: int = 16
+    vote_seeds: int = 200
+    vote_extend: int = 30
+    vote_budget: int = 4_000_000
+    vote_supporters: int = 48
+    vote_cliques: int = 3
+    vote_fits: int = 40
+    vote_fallback: bool = True
 
     def validate(self) -> MatchConfig:
         """Raise :class:`InputError` naming the bad field."""

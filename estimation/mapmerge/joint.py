@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,7 +31,7 @@ from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 from calgraph.estimation.errors import DegenerateError
-from calgraph.estimation.geometry import so3_exp, so3_log, transform_from_rt
+from calgraph.estimation.geometry import so3_exp, so3_exp_batch, so3_log, transform_from_rt
 from calgraph.estimation.mapmerge.config import FloatArray, IntArray, MatchConfig
 from calgraph.estimation.mapmerge.localmap import LocalMap
 from calgraph.estimation.mapmerge.overlap import _lambda_max, overlap_masks
@@ -47,6 +48,7 @@ __all__ = [
 ]
 
 MODES = ("6dof", "4dof", "planar")
+_DEBUG: dict | None = None
 
 
 def _npar(mode: str) -> int:
@@ -251,6 +253,7 @@ class JointState:
         return st
 
 
+@lru_cache(maxsize=4096)
 def _gate(dof: int, p: float) -> float:
     return float(chi2.ppf(p, max(dof, 1))) if dof > 0 else 0.0
 
@@ -607,7 +610,10 @@ def associate(
                 break
     t_prior = time.perf_counter()
     if not stopped:
-        res, n_sets, stopped = _search_sets(maps, cfg, prior, rng, results, explains)
+        n_sets, stopped = _search_votes(maps, cfg, prior, results, explains)
+    if not stopped and cfg.vote_fallback:
+        res, n_more, stopped = _search_sets(maps, cfg, prior, rng, results, explains)
+        n_sets += n_more
     t_sets = time.perf_counter()
     good = [r for r in results if r.n >= 1 and r.solvable()]
     if not good:
@@ -798,6 +804,42 @@ def _search_sets(
     return None, n_sets, False
 
 
+def _preverify_m(maps: _Maps, T: FloatArray, probability: float, loose: bool = False) -> FloatArray:
+    """For each hypothesis (H, 4, 4), how many B points (up to 300 of them) have their nearest A point
+    within the Mahalanobis gate of both covariances, loosened for the fit's own error (more if ``loose``)."""
+    d = _dim(maps.mode)
+    nb = maps.b.n_points
+    sub = np.arange(nb) if nb <= 300 else np.linspace(0, nb - 1, 300).astype(np.int64)
+    q = np.einsum("hij,nj->hni", T[:, :3, :3], maps.b.points[sub]) + T[:, None, :3, 3]
+    _dist, idx = maps.tree_a.query(q[..., :d].reshape(-1, d))
+    idx = idx.reshape(len(T), -1)
+    r = (maps.a.points[idx] - q)[..., :d]
+    R_ = T[:, :3, :3]
+    C = maps.Ca[idx] + np.einsum("hij,njk,hlk->hnil", R_, maps.Cb[sub], R_)
+    C = (4.0 if loose else 2.0) * C[..., :d, :d] + ((0.05 if loose else 0.02) ** 2) * np.eye(d)
+    m2 = np.einsum("hni,hni->hn", r, np.linalg.solve(C, r[..., None])[..., 0])
+    ok = m2 <= _gate(d, probability)
+    # one-to-one: a point of A explains one point of B
+    out = np.zeros(len(T))
+    for h in range(len(T)):
+        out[h] = len(np.unique(idx[h][ok[h]]))
+    return out
+
+
+def _near_any(Ts: FloatArray, T: FloatArray) -> bool:
+    """:func:`_near` of ``T`` (4, 4) to any of ``Ts`` (H, 4, 4), vectorised."""
+    dt = np.linalg.norm(Ts[:, :3, 3] - T[:3, 3], axis=1)
+    c = (np.einsum("hij,ij->h", Ts[:, :3, :3], T[:3, :3]) - 1.0) / 2.0
+    ang = np.arccos(np.clip(c, -1.0, 1.0))
+    return bool(np.any((ang < np.deg2rad(2.0)) & (dt < 0.25)))
+
+
+def _near(T1: FloatArray, T2: FloatArray) -> bool:
+    """Two minimal-set transforms that are one hypothesis (2 deg, 0.25 m: a 3-point fit's own spread)."""
+    dR = np.linalg.norm(so3_log(T1[:3, :3] @ T2[:3, :3].T))
+    return bool(dR < np.deg2rad(2.0) and np.linalg.norm(T1[:3, 3] - T2[:3, 3]) < 0.25)
+
+
 def _close(T1: FloatArray, T2: FloatArray) -> bool:
     dR = np.linalg.norm(so3_log(T1[:3, :3] @ T2[:3, :3].T))
     return bool(dR < np.deg2rad(1.0) and np.linalg.norm(T1[:3, 3] - T2[:3, 3]) < 0.05)
@@ -939,3 +981,431 @@ def joint_test(
             f"(under {need:.0%}; a shifted match along repeated structure?)"
         )
     return JointTest(T, cov, c2, fit_gate, pd2, pg, share, need, n_ov, tuple(reasons))
+
+
+# ------------------------------------------------------------------------------------------------ pair votes
+
+
+def _pair_invariants(
+    P: FloatArray, C: FloatArray, i: IntArray, j: IntArray, mode: str
+) -> tuple[FloatArray, FloatArray]:
+    """Invariants of ordered point pairs (n, m) and their variances (n, m) under both points' covariances.
+
+    6-DOF: the distance (m = 1); 4-DOF: the horizontal distance and the signed height difference
+    ``z_j - z_i`` (m = 2); planar: the distance in the plane (m = 1).
+    """
+    dv = P[j] - P[i]
+    Cs = C[i] + C[j]
+    if mode == "planar":
+        dv, Cs = dv[:, :2], Cs[:, :2, :2]
+    elif mode == "4dof":
+        h = dv * np.array([1.0, 1.0, 0.0])
+        n = np.linalg.norm(h, axis=1)
+        u = h / np.where(n > 0, n, 1.0)[:, None]
+        vh = np.einsum("ni,nij,nj->n", u, Cs, u)
+        return np.column_stack([n, dv[:, 2]]), np.column_stack([vh, Cs[:, 2, 2]])
+    n = np.linalg.norm(dv, axis=1)
+    u = dv / np.where(n > 0, n, 1.0)[:, None]
+    return n[:, None], np.einsum("ni,nij,nj->n", u, Cs, u)[:, None]
+
+
+def _vote_tuples(
+    P: FloatArray, C: FloatArray, mode: str, k: int, rmax: float, rmin: float
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """The tuples that vote: ordered pairs ``(i, u)`` (T, 2) of a point and one of its ``k`` nearest
+    neighbours, their invariants (T, m) and variances (T, m) (:func:`_pair_invariants`)."""
+    i, j = _knn_pairs(P[:, : _dim(mode)], k, rmax, rmin)
+    inv, var = _pair_invariants(P, C, i, j, mode)
+    return np.column_stack([i, j]), inv, var
+
+
+def _knn_pairs(P: FloatArray, k: int, rmax: float, rmin: float) -> tuple[IntArray, IntArray]:
+    """Ordered pairs (i, j): j among the k nearest neighbours of i, at a distance within [rmin, rmax]."""
+    n = len(P)
+    kk = min(k + 1, n)
+    dist, idx = cKDTree(P).query(P, k=kk)
+    dist, idx = dist.reshape(n, kk)[:, 1:], idx.reshape(n, kk)[:, 1:]
+    ok = (dist <= rmax) & (dist >= rmin) & (idx < n)
+    rows, cols = np.nonzero(ok)
+    return rows.astype(np.int64), idx[rows, cols].astype(np.int64)
+
+
+def _match_pairs(
+    inv_a: FloatArray, var_a: FloatArray, inv_b: FloatArray, var_b: FloatArray, g2: float, cap: int
+) -> tuple[IntArray, IntArray]:
+    """Index pairs (ka, kb) of A's and B's pairs whose invariants agree within ``sqrt(g2)`` sigma each.
+
+    Windows on the first invariant by a sorted index over B's pairs, split into precision classes
+    (each class's window uses its own largest variance), then the exact test on every invariant, in
+    chunks of A's pairs. Raises ``_TooMany`` past ``cap`` agreeing matches (uninformative invariants).
+    """
+    out_a, out_b = [], []
+    sb = np.sqrt(np.max(var_b, axis=1))
+    edges = np.quantile(sb, [0.0, 0.3, 0.5, 0.7, 0.85, 0.95, 1.0]) if len(sb) else np.zeros(1)
+    cls = np.clip(np.searchsorted(edges[1:-1], sb, side="right"), 0, len(edges) - 2)
+    sa = np.sqrt(np.max(var_a, axis=1))
+    edges_a = np.quantile(sa, [0.0, 0.3, 0.5, 0.7, 0.85, 0.95, 1.0]) if len(sa) else np.zeros(1)
+    cls_a = np.clip(np.searchsorted(edges_a[1:-1], sa, side="right"), 0, len(edges_a) - 2)
+    total = 0
+    chunk_target = 2_000_000
+    for c in range(len(edges) - 1):
+        members = np.flatnonzero(cls == c)
+        if len(members) == 0:
+            continue
+        if inv_a.shape[1] > 1:
+            # several invariants: per precision class of A too, a box join of two kd-trees over the
+            # invariants scaled by the classes' largest sigmas
+            scale_b = np.sqrt(np.max(var_b[members], axis=0))
+            for ca in range(len(edges_a) - 1):
+                ma = np.flatnonzero(cls_a == ca)
+                if len(ma) == 0:
+                    continue
+                sc = np.sqrt(np.max(var_a[ma], axis=0) + scale_b**2)
+                sc = np.where(sc > 0, sc, 1.0)
+                pairs = cKDTree(inv_a[ma] / sc).sparse_distance_matrix(
+                    cKDTree(inv_b[members] / sc), np.sqrt(g2), p=np.inf, output_type="ndarray"
+                )
+                if len(pairs) > 4 * cap:
+                    raise _TooMany
+                ka = ma[pairs["i"].astype(np.int64)]
+                kb = members[pairs["j"].astype(np.int64)]
+                ok = np.all((inv_a[ka] - inv_b[kb]) ** 2 <= g2 * (var_a[ka] + var_b[kb]), axis=1)
+                out_a.append(ka[ok])
+                out_b.append(kb[ok])
+                total += int(ok.sum())
+                if total > cap:
+                    raise _TooMany
+            continue
+        order = members[np.argsort(inv_b[members, 0], kind="stable")]
+        key = inv_b[order, 0]
+        vmax = float(np.max(var_b[members, 0]))
+        w = np.sqrt(g2 * (var_a[:, 0] + vmax))
+        lo = np.searchsorted(key, inv_a[:, 0] - w, side="left")
+        hi = np.searchsorted(key, inv_a[:, 0] + w, side="right")
+        cnt = hi - lo
+        csum = np.cumsum(cnt)
+        s0 = 0
+        while s0 < len(cnt):
+            base = csum[s0 - 1] if s0 else 0
+            s1 = max(int(np.searchsorted(csum, base + chunk_target, side="right")), s0 + 1)
+            c_ = cnt[s0:s1]
+            ka = np.repeat(np.arange(s0, s1), c_)
+            kb = order[np.repeat(lo[s0:s1] - (np.cumsum(c_) - c_), c_) + np.arange(len(ka))]
+            ok = np.all((inv_a[ka] - inv_b[kb]) ** 2 <= g2 * (var_a[ka] + var_b[kb]), axis=1)
+            out_a.append(ka[ok])
+            out_b.append(kb[ok])
+            total += int(ok.sum())
+            if total > cap:
+                raise _TooMany
+            s0 = s1
+    if not out_a:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    return np.concatenate(out_a), np.concatenate(out_b)
+
+
+class _TooMany(Exception):
+    """More candidate pair matches than the budget (uninformative invariants)."""
+
+
+def _retract_batch(T: FloatArray, x: FloatArray, mode: str) -> FloatArray:
+    """:func:`retract` of (H, 4, 4) transforms by (H, npar) left perturbations."""
+    H = len(T)
+    w = np.zeros((H, 3))
+    dt = np.zeros((H, 3))
+    if mode == "6dof":
+        w, dt = x[:, :3], x[:, 3:]
+    elif mode == "4dof":
+        w[:, 2], dt = x[:, 0], x[:, 1:]
+    else:
+        w[:, 2], dt[:, :2] = x[:, 0], x[:, 1:]
+    out = T.copy()
+    out[:, :3, :3] = so3_exp_batch(w) @ T[:, :3, :3]
+    out[:, :3, 3] = T[:, :3, 3] + dt
+    return out
+
+
+def _trimmed_batch(
+    maps: _Maps, T: FloatArray, I: IntArray, Jb: IntArray, mask: NDArray[np.bool_], probability: float
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
+    """Batched :func:`_trimmed_state`: for H candidate sets of pairings (I, Jb, mask: (H, M)), the generalised
+    least-squares transform from ``T`` (H, 4, 4), the worst pairing dropped until the joint test passes.
+
+    Returns the transforms (H, 4, 4), the kept pairings (H, M) and ``D^2`` (H,) (inf: below 3 pairings
+    or unsolvable).
+    """
+    mode = maps.mode
+    d, p = _dim(mode), _npar(mode)
+    H, M = I.shape
+    mask = mask.copy()
+    T = T.copy()
+    d2 = np.full(H, np.inf)
+    active = np.ones(H, dtype=bool)
+    Ca, Cb = maps.Ca[I], maps.Cb[Jb]
+    for _round in range(M + 1):
+        act = np.flatnonzero(active & (mask.sum(axis=1) >= 3))
+        active[:] = False
+        if len(act) == 0:
+            break
+        Ta, Ia, Ja, ma = T[act], I[act], Jb[act], mask[act]
+        for _it in range(3):
+            R = Ta[:, :3, :3]
+            q = np.einsum("hij,hmj->hmi", R, maps.b.points[Ja]) + Ta[:, None, :3, 3]
+            r = (maps.a.points[Ia] - q)[..., :d]
+            C = (Ca[act] + np.einsum("hij,hmjk,hlk->hmil", R, Cb[act], R))[..., :d, :d]
+            W = np.linalg.inv(C) * ma[..., None, None]
+            Jm = _jacobian(q.reshape(-1, 3), mode).reshape(len(act), M, d, p)
+            Lam0 = np.einsum("hmki,hmkl,hmlj->hij", Jm, W, Jm)
+            Lam = Lam0 + 1e-9 * (np.trace(Lam0, axis1=1, axis2=2) / p)[:, None, None] * np.eye(p) + 1e-12 * np.eye(p)
+            eta = np.einsum("hmki,hmkl,hml->hi", Jm, W, r)
+            x = np.linalg.solve(Lam, eta[..., None])[..., 0]
+            Ta = _retract_batch(Ta, x, mode)
+        R = Ta[:, :3, :3]
+        q = np.einsum("hij,hmj->hmi", R, maps.b.points[Ja]) + Ta[:, None, :3, 3]
+        r = (maps.a.points[Ia] - q)[..., :d]
+        C = (Ca[act] + np.einsum("hij,hmjk,hlk->hmil", R, Cb[act], R))[..., :d, :d]
+        m2 = np.einsum("hmi,hmi->hm", r, np.linalg.solve(C, r[..., None])[..., 0]) * ma
+        tot = m2.sum(axis=1)
+        n = ma.sum(axis=1)
+        gates = np.array([_gate(int(d * k - p), probability) for k in n.tolist()])
+        T[act] = Ta
+        ok = (tot <= gates) & (np.linalg.cond(Lam0) < 1e12)
+        d2[act[ok]] = tot[ok]
+        bad = act[~ok]
+        worst = np.argmax(np.where(ma, m2, -1.0)[~ok], axis=1)
+        mask[bad, worst] = False
+        active[bad] = True
+    keep = np.isfinite(d2)
+    mask[~keep] = False
+    return T, mask, d2
+
+
+def _trimmed_state(maps: _Maps, T: FloatArray, pairs: IntArray, probability: float) -> JointState | None:
+    """The jointly compatible state of ``pairs`` (no prior) fitted from ``T``: the pairing with the largest
+    Mahalanobis residual is dropped until the joint test passes (None below 3 pairings or if unsolvable)."""
+    P = np.asarray(pairs, dtype=np.int64)
+    for _ in range(len(P)):
+        if len(P) < 3:
+            return None
+        st = JointState.empty(T, maps.mode, None)
+        st.add(maps, P[:, 0], P[:, 1])
+        for _it in range(2):
+            if not st.solvable():
+                return None
+            st = st.relinearised(maps, None)
+        if not st.solvable():
+            return None
+        if st.d2() <= _gate(st.dof, probability):
+            return st
+        T, _ = st.estimate()
+        r, _J, C = maps.pair_terms(T, P[:, 0], P[:, 1])
+        m2 = np.einsum("ni,ni->n", r, np.linalg.solve(C, r[..., None])[..., 0])
+        P = np.delete(P, int(np.argmax(m2)), axis=0)
+    return None
+
+
+def _consistent_cliques(
+    maps: _Maps, i0: int, j0: int, si: IntArray, sj: IntArray, w: FloatArray, g2: float, starts: int
+) -> list[list[int]]:
+    """Greedy cliques of supporters (si, sj) of the seed (i0, j0) whose pair invariants agree (one-to-one):
+    one grown from each of the ``starts`` supporters with the most agreeing others. Indices into si."""
+    mode = maps.mode
+    m = len(si)
+    if m < 2:
+        return [list(range(m))]
+    ua, ub = np.triu_indices(m, 1)
+    ia, va = _pair_invariants(maps.a.points, maps.Ca, si[ua], si[ub], mode)
+    ib, vb = _pair_invariants(maps.b.points, maps.Cb, sj[ua], sj[ub], mode)
+    ok = np.all((ia - ib) ** 2 <= g2 * (va + vb), axis=1) & (si[ua] != si[ub]) & (sj[ua] != sj[ub])
+    A = np.zeros((m, m), dtype=bool)
+    A[ua[ok], ub[ok]] = True
+    A |= A.T
+    deg0 = A.sum(axis=1) + 1e-3 * w
+    out: list[list[int]] = []
+    for first in np.argsort(-deg0, kind="stable")[:starts].tolist():
+        alive = A[first].copy()
+        chosen = [int(first)]
+        while np.any(alive):
+            deg = (A[alive][:, alive].sum(axis=1)).astype(float) + 1e-3 * w[alive]
+            k = int(np.flatnonzero(alive)[int(np.argmax(deg))])
+            chosen.append(k)
+            alive &= A[k]
+            alive[k] = False
+        if sorted(chosen) not in [sorted(c) for c in out]:
+            out.append(chosen)
+    return out
+
+
+def _search_votes(
+    maps: _Maps,
+    cfg: MatchConfig,
+    prior: tuple[FloatArray, FloatArray] | None,
+    results: list[JointState],
+    explains: object,
+) -> tuple[int, bool]:
+    """Seeds from pair-distance votes, grown into consistent cliques, fitted and extended.
+
+    Every point's k nearest neighbours form ordered pairs in each map; a pair of A and a pair of B
+    whose invariants (distance; 4-DOF: horizontal distance and height difference) agree under both
+    points' covariances vote for the correspondence of their first points, weighted by how
+    unlikely that agreement is by chance (``-log`` of the pair's share of B points that it matches).
+    The best-voted correspondences are seeds; each seed's supporters that agree pairwise form a
+    clique (a rigid-invariant consensus), fitted and extended by joint compatibility.
+    Returns (seeds tried, stopped early).
+    """
+    mode = maps.mode
+    d = _dim(mode)
+    a, b = maps.a, maps.b
+    far = max(float(a.range_m[1]), float(b.range_m[1]))
+    g2 = 9.0
+    rmax = 0.6 * far
+    rmin = 0.02 * far
+    ta, inv_a, var_a = _vote_tuples(a.points, maps.Ca, mode, cfg.vote_neighbours, rmax, rmin)
+    tb, inv_b, var_b = _vote_tuples(b.points, maps.Cb, mode, cfg.vote_neighbours, rmax, rmin)
+    if len(ta) == 0 or len(tb) == 0:
+        return 0, False
+    try:
+        ka, kb = _match_pairs(inv_a, var_a, inv_b, var_b, g2, cfg.vote_budget)
+    except _TooMany:
+        return 0, False
+    if len(ka) == 0:
+        return 0, False
+    # the weight of a vote: -log of the chance that the tuple finds an agreeing one at a random point
+    nb = b.n_points
+    p_a = np.bincount(ka, minlength=len(ta)) / max(nb, 1)  # agreeing B tuples per B point, per tuple of A
+    p_b = np.bincount(kb, minlength=len(tb)) / max(a.n_points, 1)
+    w_match = -np.log(np.clip(np.maximum(p_a[ka], p_b[kb]), 1e-3, 1.0))
+    ns = ta.shape[1] - 1
+    seed_key = np.repeat(ta[ka, 0] * nb + tb[kb, 0], ns)
+    sup_key = (ta[ka, 1:] * nb + tb[kb, 1:]).reshape(-1)
+    w_match = np.repeat(w_match, ns)
+    wv = w_match  # each (seed, supporter) comes from one pair of A and one of B: no vote counts twice
+    score = np.bincount(seed_key, weights=wv, minlength=a.n_points * nb)
+    # minus what a point collects by chance: its pairs' chance agreements times their weights
+    e_a = ns * np.bincount(
+        ta[:, 0], weights=np.minimum(p_a, 1.0) * -np.log(np.clip(p_a, 1e-3, 1.0)), minlength=a.n_points
+    )
+    e_b = ns * np.bincount(tb[:, 0], weights=np.minimum(p_b, 1.0) * -np.log(np.clip(p_b, 1e-3, 1.0)), minlength=nb)
+    score = score - np.maximum(e_a[:, None], e_b[None, :]).reshape(-1)
+    order = np.argsort(-score, kind="stable")
+    seeds: list[int] = []
+    per_a = np.zeros(a.n_points, dtype=np.int64)
+    per_b = np.zeros(nb, dtype=np.int64)
+    for key in order:
+        if len(seeds) >= cfg.vote_seeds:
+            break
+        i0, j0 = divmod(int(key), nb)
+        if per_a[i0] >= 3 or per_b[j0] >= 3:
+            continue
+        per_a[i0] += 1
+        per_b[j0] += 1
+        seeds.append(int(key))
+    # each seed's supporters that agree pairwise (a greedy clique), fitted with trimming
+    is_seed = np.zeros(a.n_points * nb, dtype=bool)
+    is_seed[seeds] = True
+    mine = np.flatnonzero(is_seed[seed_key])
+    srt = mine[np.argsort(seed_key[mine], kind="stable")]
+    seed_sorted = seed_key[srt]
+    min_pts = 3
+    states: list[JointState] = []
+    kept: list[FloatArray] = []
+    cands: list[IntArray] = []
+    for key in seeds:
+        lo, hi = np.searchsorted(seed_sorted, [key, key + 1])
+        sel = srt[lo:hi]
+        si, sj = np.divmod(sup_key[sel], nb)
+        i0, j0 = divmod(key, nb)
+        keep = (si != i0) & (sj != j0)
+        si, sj, ws = si[keep], sj[keep], wv[sel][keep]
+        top = np.argsort(-ws, kind="stable")[: cfg.vote_supporters]
+        if _DEBUG is not None:
+            _DEBUG.setdefault("sup", {})[(i0, j0)] = (si.copy(), sj.copy(), ws.copy(), top.copy())
+        si, sj, ws = si[top], sj[top], ws[top]
+        cliques = _consistent_cliques(maps, i0, j0, si, sj, ws, g2, cfg.vote_cliques)
+        cliques = [c for c in cliques if len(c) + 1 >= min_pts]
+        if not cliques:
+            continue
+        # each clique's rigid fit, grown by the seed's supporters it explains: one candidate per clique
+        lever = np.linalg.norm(b.points[sj] - b.points[j0], axis=1)
+        seen_sets: list[frozenset[tuple[int, int]]] = []
+        for c in cliques:
+            ii = np.concatenate([[i0], si[c]])
+            jj = np.concatenate([[j0], sj[c]])
+            Tc = _fit_batch(a.points[ii][None], b.points[jj][None], mode)[0]
+            q = b.points[sj] @ Tc[:3, :3].T + Tc[:3, 3]
+            r = (a.points[si] - q)[:, :d]
+            Cq = maps.Ca[si] + np.einsum("ij,njk,lk->nil", Tc[:3, :3], maps.Cb[sj], Tc[:3, :3])
+            Cq = 4.0 * Cq[:, :d, :d] + ((0.05 + 0.02 * lever) ** 2)[:, None, None] * np.eye(d)
+            inl = np.einsum("ni,ni->n", r, np.linalg.solve(Cq, r[..., None])[..., 0]) <= _gate(d, cfg.gate_probability)
+            # one-to-one: the clique first, then the other inliers
+            ua_: set[int] = {i0}
+            ub_: set[int] = {j0}
+            pq = [(i0, j0)]
+            rest = [k for k in np.flatnonzero(inl).tolist() if k not in set(c)]
+            for k in list(c) + rest:
+                if int(si[k]) in ua_ or int(sj[k]) in ub_:
+                    continue
+                ua_.add(int(si[k]))
+                ub_.add(int(sj[k]))
+                pq.append((int(si[k]), int(sj[k])))
+            fs = frozenset(pq)
+            if len(pq) < min_pts or fs in seen_sets:
+                continue
+            seen_sets.append(fs)
+            kept.append(Tc)
+            cands.append(np.asarray(pq, dtype=np.int64))
+    if not cands:
+        return len(seeds), False
+    # rank by the points of the whole map each explains (a shift along repeated structure explains fewer):
+    # first loosely under the seed's rigid fit, then the best ones fitted with trimming and ranked again
+    Mx = max(len(c) for c in cands)
+    I = np.zeros((len(cands), Mx), dtype=np.int64)
+    Jb = np.zeros((len(cands), Mx), dtype=np.int64)
+    mask = np.zeros((len(cands), Mx), dtype=bool)
+    for h, cnd in enumerate(cands):
+        I[h, : len(cnd)], Jb[h, : len(cnd)], mask[h, : len(cnd)] = cnd[:, 0], cnd[:, 1], True
+    Tt, mask, d2 = _trimmed_batch(maps, np.stack(kept), I, Jb, mask, cfg.gate_probability)
+    if _DEBUG is not None:
+        _DEBUG["cands"] = (cands, Tt, mask, d2)
+    good_h = np.flatnonzero(np.isfinite(d2))
+    if len(good_h) == 0:
+        return len(seeds), False
+    glob_all = _preverify_m(maps, Tt[good_h], cfg.gate_probability)
+    fitted: list[FloatArray] = []
+    for h in good_h[np.argsort(-glob_all, kind="stable")].tolist():
+        if len(states) >= cfg.vote_fits:
+            break
+        # one hypothesis per transform (repeated structure gives many seeds of one shifted match)
+        if fitted and _near_any(np.stack(fitted), Tt[h]):
+            continue
+        fitted.append(Tt[h])
+        st = JointState.empty(Tt[h], mode, None)
+        st.add(maps, I[h][mask[h]], Jb[h][mask[h]])
+        if st.solvable():
+            states.append(st.relinearised(maps, None))
+    if not states:
+        return len(seeds), False
+    glob = _preverify_m(maps, np.stack([st.estimate()[0] for st in states]), cfg.gate_probability)
+    ranked = sorted(range(len(states)), key=lambda k: (-glob[k], -states[k].n))
+    if _DEBUG is not None:
+        _DEBUG["seeds"] = [divmod(k, nb) for k in seeds]
+        _DEBUG["hyps"] = [(glob[k], states[k].n, states[k].pairs) for k in ranked]
+    extended_T: list[FloatArray] = [r.estimate()[0] for r in results if r.solvable()]
+    n_ext = 0
+    for k in ranked:
+        if n_ext >= cfg.vote_extend:
+            break
+        st = states[k]
+        if any(_close(Th, st.estimate()[0]) for Th in extended_T):
+            continue
+        if prior is not None:
+            st2 = st.relinearised(maps, prior)
+            if st2.d2() > _gate(st2.dof, cfg.gate_probability):
+                continue
+            st = st2
+        n_ext += 1
+        st = _extend(maps, st, cfg, prior)
+        results.append(st)
+        extended_T.append(st.estimate()[0])
+        if explains(st):  # type: ignore[operator]
+            return len(seeds), True
+    return len(seeds), False
