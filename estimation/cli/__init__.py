@@ -8,8 +8,10 @@ Each subcommand's module (``estimation/cli/<name>.py``) defines
 - ``run(args, ctx) -> dict``: calls the job's library function (:data:`calgraph.estimation.jobs.JOBS`)
   with ``vars(args)`` and returns its result;
 - optionally ``RECORDS = False`` for jobs that write no recording, ``SEEDED = False`` for jobs without
-  randomness (no ``--seed``), ``format_human(result) -> str`` (the result on stdout, without output
-  paths), and ``OUTPUTS`` (result keys naming files the job wrote besides :data:`OUTPUT_KEYS`);
+  randomness (no ``--seed``), ``QUICK_EXIT = True`` for jobs whose process may end without the
+  interpreter's teardown once everything is written (see :func:`run_cli`), ``format_human(result) -> str``
+  (the result on stdout, without output paths), and ``OUTPUTS`` (result keys naming files the job wrote
+  besides :data:`OUTPUT_KEYS`);
   every output path is printed once at the end, on stderr.
 
 The recording's blueprint comes from :data:`calgraph.estimation.state.layout.VIEWS`.
@@ -428,7 +430,13 @@ def _main(argv: list[str], report: _Report) -> int:
         ctx.log(f"wrote {path}" + (f" (open it with: rerun {path})" if path == result.get("recording") else ""))
     if serving:
         _serve_until_interrupted(ctx, sink)
+    global _quick_exit
+    _quick_exit = bool(getattr(mod, "QUICK_EXIT", False)) and (sink is None or sink.closed)
     return 0
+
+
+#: set by a successful run of a subcommand with ``QUICK_EXIT = True`` (read by :func:`run_cli`)
+_quick_exit = False
 
 
 def _serve_until_interrupted(ctx: RunContext, sink: Any) -> None:
@@ -494,5 +502,20 @@ def _format_default(result: dict[str, Any]) -> str:
 
 
 def run_cli() -> NoReturn:
-    """Console-script entry point."""
-    sys.exit(main())
+    """Console-script entry point.
+
+    After a successful run of a subcommand with ``QUICK_EXIT = True`` (its recording closed and
+    checked, the result printed), stdout and stderr are flushed and the process ends with
+    ``os._exit``: the interpreter's teardown (freeing every module of numpy, scipy and rerun) took
+    longer than a small job itself (0.3-1 s here), and there is nothing left for it to do. Every
+    other outcome (failures, other subcommands) exits normally.
+    """
+    code = main()
+    if _quick_exit and code == 0:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (OSError, ValueError):  # the reader went away: the normal exit reports it
+            sys.exit(code)
+        os._exit(code)
+    sys.exit(code)

@@ -10,12 +10,21 @@ from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "optimise a pose graph (g2o/TORO) with gtsam: LM/GN/Dogleg/iSAM2, robust kernels, GNC, certification"
 FORMATS_DOC = "input formats: docs/formats.md#pose-graphs-g2o-and-toro"
+#: the process ends without the interpreter's teardown after a successful run (see ``run_cli``)
+QUICK_EXIT = True
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from calgraph.estimation.jobs.posegraph import DEFAULT_DATASET, FORMATS, OPTIMIZERS
-    from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS
-    from calgraph.estimation.posegraph.metrics import ALIGNMENTS, DELTA_UNITS
+    from calgraph.estimation.posegraph.options import (
+        ALIGNMENTS,
+        DEFAULT_DATASET,
+        DELTA_UNITS,
+        FORMATS,
+        INITIALISATIONS,
+        OPTIMIZERS,
+        ROBUST_KERNELS,
+        WEIGHTS,
+    )
 
     src = p.add_mutually_exclusive_group()
     src.add_argument("--input", metavar="FILE", help="g2o or TORO file")

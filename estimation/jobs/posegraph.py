@@ -24,22 +24,26 @@ from typing import Any
 
 import numpy as np
 
-from calgraph import datasets
 from calgraph.datasets.posegraph_io import read_g2o, read_posegraph, read_toro, read_tum, write_g2o, write_toro
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
-from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, PoseGraph, solve_posegraph
-from calgraph.estimation.posegraph.graph import check_pose_only
+from calgraph.estimation.posegraph.graph import PoseGraph, check_pose_only
 from calgraph.estimation.posegraph.init import init_fallback_warning
+from calgraph.estimation.posegraph.options import (
+    ALIGNMENTS,
+    DEFAULT_DATASET,
+    DELTA_UNITS,
+    FORMATS,
+    INITIALISATIONS,
+    OPTIMIZERS,
+    ROBUST_KERNELS,
+    WEIGHTS,
+)
+from calgraph.estimation.posegraph.solve import solve_posegraph
 from calgraph.estimation.robust import check_width
 from calgraph.estimation.state.layout import log_posegraph
 from calgraph.estimation.state.store import SharedState
-
-DEFAULT_DATASET = "pose3example-grid"
-#: choices of the options
-FORMATS = ("auto", "g2o", "toro")
-OPTIMIZERS = ("lm", "gn", "dogleg", "isam2", "newton")
 
 __all__ = ["posegraph", "DEFAULT_DATASET"]
 
@@ -48,6 +52,8 @@ def _load(input: str | None, dataset: str | None, format: str) -> PoseGraph:
     if input:
         reader = {"auto": read_posegraph, "g2o": read_g2o, "toro": read_toro}[format]
         return _check_magnitudes(reader(input), input)
+    from calgraph import datasets  # the registry imports every generator: only for --dataset
+
     name = dataset or DEFAULT_DATASET
     datasets.info(name, kind="posegraph", field="--dataset")
     g = datasets.load(name)
@@ -305,8 +311,6 @@ def posegraph(
     _check.text(stamps, "--stamps", optional=True)
     t_max_diff = _check.number(t_max_diff, "--t-max-diff")
     t_offset = _check.number(t_offset, "--t-offset")
-    from calgraph.estimation.posegraph.metrics import ALIGNMENTS, DELTA_UNITS
-
     _check.choice(align, ALIGNMENTS, "--align")
     _check.choice(delta_unit, DELTA_UNITS, "--delta-unit")
     delta = _check.number(delta, "--delta")
@@ -478,8 +482,8 @@ def posegraph(
         bad = [k for k in keys if k not in sol.poses]
         if bad:
             raise InputError(f"no vertex {bad[0]}", field="--marginals")
-        assert sol.problem is not None
-        result["marginals"] = {str(k): v for k, v in marginal_covariances(sol.problem.graph, sol.values, keys).items()}
+        values, problem = sol.gtsam_problem(graph)
+        result["marginals"] = {str(k): v for k, v in marginal_covariances(problem.graph, values, keys).items()}
     if write:
         out = dataclasses.replace(graph, poses=dict(sol.poses), landmarks=dict(sol.landmarks), unknown=[])
         (write_toro if os.fspath(write).endswith(".graph") else write_g2o)(out, write)

@@ -53,6 +53,7 @@ from calgraph.estimation.posegraph.graph import (
     landmark_key,
     observation_model,
 )
+from calgraph.estimation.posegraph.options import WEIGHTS
 from calgraph.estimation.robust import m_estimator
 
 __all__ = [
@@ -73,7 +74,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-WEIGHTS = ("file", "sesync")
 #: sigma of the gauge priors (m, rad)
 PRIOR_SIGMA = 1e-6
 _PERM3 = np.array([3, 4, 5, 0, 1, 2])

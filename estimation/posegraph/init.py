@@ -10,19 +10,10 @@ from __future__ import annotations
 from collections import deque
 from typing import Any
 
-import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError, SolverError
-from calgraph.estimation.posegraph.build import (
-    PRIOR_SIGMA,
-    between_information_gtsam,
-    gtsam_pose,
-    gtsam_poses,
-    model_pose,
-    values_to_poses,
-)
 from calgraph.estimation.posegraph.certificate import sesync_weights
 from calgraph.estimation.posegraph.graph import (
     PoseGraph,
@@ -31,6 +22,11 @@ from calgraph.estimation.posegraph.graph import (
     pose_matrix,
     smallest_eigenvalues,
 )
+from calgraph.estimation.posegraph.options import INITIALISATIONS
+
+# gtsam (and the gtsam problem helpers of .build) are imported where used: SE-Sync's chordal
+# initialisation and the translation solve need only numpy and scipy, so the Riemannian Newton path
+# never loads gtsam
 
 __all__ = [
     "INITIALISATIONS",
@@ -41,7 +37,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-INITIALISATIONS = ("file", "odometry", "chordal", "shonan")
 #: what gtsam's C++ exceptions become in Python (std::out_of_range from ``map::at`` is an IndexError)
 _GTSAM_ERRORS = (RuntimeError, IndexError, ValueError, TypeError, OverflowError)
 
@@ -58,6 +53,8 @@ def _odometry_chain(graph: PoseGraph) -> dict[int, FloatArray]:
     The root (the first fixed id, else the smallest id) sits at its file pose
     or at the identity. Composition uses gtsam's Pose2/Pose3 (exact group products).
     """
+    from calgraph.estimation.posegraph.build import gtsam_poses, model_pose
+
     d = graph.dim
     adj: dict[int, list[tuple[int, int, bool]]] = {}
     for k, e in enumerate(graph.edges):
@@ -108,6 +105,10 @@ def _chordal(graph: PoseGraph) -> dict[int, FloatArray]:
     pair of consecutive ids: on non-contiguous ids or a break in the odometry it throws
     ``IndexError: map::at``.
     """
+    import gtsam
+
+    from calgraph.estimation.posegraph.build import PRIOR_SIGMA, between_information_gtsam, gtsam_pose, values_to_poses
+
     d = graph.dim
     fg = gtsam.NonlinearFactorGraph()
     pd = smallest_eigenvalues(np.stack([e.information for e in graph.edges]))[1]
@@ -242,6 +243,8 @@ def _random_rotations(d: int, n: int, seed: int = 0) -> Any:
     gtsam's ``initializeRandomly`` draws from one process-wide generator, so its start (and
     Shonan's answer) would depend on how many Shonan runs came before in the process.
     """
+    import gtsam
+
     rng = np.random.default_rng(seed)
     v = gtsam.Values()
     if d == 2:
@@ -261,6 +264,10 @@ def _shonan(graph: PoseGraph) -> dict[int, FloatArray]:
 
     gtsam's Shonan needs keys 0..n-1, so the ids are renumbered in sorted order (any ids work).
     """
+    import gtsam
+
+    from calgraph.estimation.posegraph.build import gtsam_pose
+
     d = graph.dim
     _, kappa = sesync_weights(graph)
     ids = graph.vertex_ids()

@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.geometry import rotation_angle, umeyama
 from calgraph.estimation.posegraph.graph import pose_matrix
+from calgraph.estimation.posegraph.options import ALIGNMENTS, DELTA_UNITS
 
 __all__ = [
     "ALIGNMENTS",
@@ -42,10 +43,6 @@ __all__ = [
     "relative_pairs",
     "rpe",
 ]
-
-#: choices of ``align`` and ``delta_unit``
-ALIGNMENTS = ("se3", "sim3", "none")
-DELTA_UNITS = ("frames", "m")
 
 FloatArray = NDArray[np.float64]
 

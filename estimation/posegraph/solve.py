@@ -7,33 +7,34 @@ optimiser loop is the shared :func:`calgraph.estimation.solve.optimize`.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError, SolverError
-from calgraph.estimation.posegraph.build import (
-    GtsamProblem,
-    build_graph,
-    gtsam_pose,
-    landmarks_to_values,
-    poses_to_values,
-    values_to_landmarks,
-    values_to_poses,
-)
-from calgraph.estimation.posegraph.graph import PoseGraph, odometry_edges
+from calgraph.estimation.posegraph.graph import PoseGraph, check_pose_only, odometry_edges
 from calgraph.estimation.posegraph.init import initial_estimate, initial_landmarks
-from calgraph.estimation.solve import OPTIMIZERS, IterationHook, SolveResult, optimize
+from calgraph.estimation.posegraph.options import OPTIMIZERS as _JOB_OPTIMIZERS
+from calgraph.estimation.posegraph.options import ROBUST_KERNELS
+
+if TYPE_CHECKING:
+    from calgraph.estimation.posegraph.build import GtsamProblem
+    from calgraph.estimation.solve import SolveResult
+
+# gtsam, the gtsam problem (.build) and the shared optimiser loop (calgraph.estimation.solve) are imported
+# where used: the Riemannian Newton path (the SE-Sync objective, numpy and scipy) needs none of them
 
 __all__ = ["PoseGraphSolution", "ROBUST_KERNELS", "SOLVERS", "solve_and_certify", "solve_posegraph"]
 
 FloatArray = NDArray[np.float64]
-ROBUST_KERNELS = ("huber", "cauchy", "gemanmcclure", "gnc")
-#: every optimizer: gtsam's batch ones, iSAM2, and Riemannian Newton (SE-Sync objective only)
-SOLVERS = (*OPTIMIZERS, "isam2", "newton")
+#: every optimizer: gtsam's batch ones (``calgraph.estimation.solve.OPTIMIZERS``), iSAM2, and Riemannian
+#: Newton (SE-Sync objective only)
+SOLVERS = _JOB_OPTIMIZERS
+#: hook ``(iteration, error_before, error_after)`` (:data:`calgraph.estimation.solve.IterationHook`)
+IterationHook = Callable[[int, float, float], None]
 
 
 @dataclass
@@ -44,7 +45,9 @@ class PoseGraphSolution:
     gtsam's ``0.5 * sum`` convention over the edge factors (for
     ``weights="sesync"`` ``final_cost`` equals the SE-Sync cost);
     ``inliers``: (m,) per-edge flag (GNC weight > 0.5; all True otherwise);
-    ``landmarks`` / ``initial_landmarks``: optimised / initial landmark positions (world frame).
+    ``landmarks`` / ``initial_landmarks``: optimised / initial landmark positions (world frame);
+    ``values`` / ``problem``: the gtsam Values and problem (None after ``optimizer="newton"``, which
+    needs no gtsam: :meth:`gtsam_problem` builds them).
     """
 
     poses: dict[int, FloatArray]
@@ -65,9 +68,26 @@ class PoseGraphSolution:
     values: Any = field(default=None, repr=False)
     problem: GtsamProblem | None = field(default=None, repr=False)
 
+    def gtsam_problem(self, graph: PoseGraph) -> tuple[Any, GtsamProblem]:
+        """``(values, problem)``: the solution as gtsam Values and its gtsam problem (gauge priors at the
+        start), e.g. for :func:`~calgraph.estimation.posegraph.metrics.marginal_covariances`. The gtsam
+        solvers fill ``values`` and ``problem``; after ``optimizer="newton"`` (which needs no gtsam) they
+        are built here, once, from ``graph``."""
+        if self.values is None or self.problem is None:
+            from calgraph.estimation.posegraph.build import build_graph, landmarks_to_values, poses_to_values
+
+            self.problem = build_graph(graph, self.initial, weights=self.weights, robust=self.robust)
+            self.values = landmarks_to_values(poses_to_values(graph.dim, self.poses), self.landmarks)
+        return self.values, self.problem
+
 
 def _isam2(problem: GtsamProblem, graph: PoseGraph, initial: Any, hook: IterationHook | None) -> SolveResult:
     """Stream the vertices in id order into iSAM2; each new vertex starts at its neighbour's estimate times the edge."""
+    import gtsam
+
+    from calgraph.estimation.posegraph.build import gtsam_pose
+    from calgraph.estimation.solve import SolveResult
+
     d = graph.dim
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(0.01)
@@ -140,6 +160,10 @@ def _gnc(
     that fails it is dropped, and the kept set is re-solved (up to 10 rounds),
     so the answer is the least-squares optimum of a chi-square-consistent edge set.
     """
+    import gtsam
+
+    from calgraph.estimation.solve import SolveResult, optimize
+
     lm = gtsam.LevenbergMarquardtParams()
     lm.setMaxIterations(20)
     params = gtsam.GncLMParams(lm)
@@ -248,14 +272,28 @@ def solve_posegraph(
         )
     if not (graph.edges or graph.observations or graph.priors):
         raise InputError("nothing to optimise: the graph has no edges, observations or priors", path=graph.source)
+    if optimizer == "newton":
+        check_pose_only(graph, "the SE-Sync objective (--weights sesync)")
     if initial is None:
         initial, init_used = initial_estimate(graph, init, weights=weights)
     else:
         init_used = "given"
     ids = graph.vertex_ids()
+    start = {v: initial[v] for v in ids}
+    if optimizer == "newton":
+        return _newton(graph, start, init_used, max_iterations, on_iteration)
+    from calgraph.estimation.posegraph.build import (
+        build_graph,
+        landmarks_to_values,
+        poses_to_values,
+        values_to_landmarks,
+        values_to_poses,
+    )
+    from calgraph.estimation.solve import optimize
+
     lm0 = initial_landmarks(graph, initial, use_file=init_used == "file" or init_used == "given")
     problem = build_graph(graph, initial, weights=weights, robust=robust, robust_param=robust_param)
-    values0 = landmarks_to_values(poses_to_values(graph.dim, {v: initial[v] for v in ids}), lm0)
+    values0 = landmarks_to_values(poses_to_values(graph.dim, start), lm0)
     initial_cost = float(problem.edge_graph.error(values0))
     gnc_w = None
     if robust == "gnc":
@@ -263,16 +301,6 @@ def solve_posegraph(
         inliers = gnc_w > 0.5
     elif optimizer == "isam2":
         res = _isam2(problem, graph, values0, on_iteration)
-        inliers = np.ones(len(graph.edges), dtype=bool)
-    elif optimizer == "newton":
-        from calgraph.estimation.posegraph.newton import riemannian_newton
-
-        nr = riemannian_newton(graph, {v: initial[v] for v in ids}, max_iterations=max_iterations)
-        if on_iteration is not None:
-            for k in range(1, len(nr.costs)):
-                on_iteration(k, nr.costs[k - 1], nr.costs[k])
-        vals = poses_to_values(graph.dim, nr.poses)
-        res = SolveResult(vals, nr.iterations, nr.costs[0], nr.costs[-1], nr.costs[1:], nr.time_s)
         inliers = np.ones(len(graph.edges), dtype=bool)
     else:
         res = optimize(
@@ -284,7 +312,7 @@ def solve_posegraph(
         raise SolverError("optimisation produced a non-finite cost")
     return PoseGraphSolution(
         poses=values_to_poses(graph.dim, res.values, ids),
-        initial={v: initial[v] for v in ids},
+        initial=start,
         init_method=init_used,
         optimizer=optimizer,
         weights=weights,
@@ -300,6 +328,40 @@ def solve_posegraph(
         initial_landmarks=lm0,
         values=res.values,
         problem=problem,
+    )
+
+
+def _newton(
+    graph: PoseGraph,
+    start: dict[int, FloatArray],
+    init_used: str,
+    max_iterations: int,
+    on_iteration: IterationHook | None,
+) -> PoseGraphSolution:
+    """Riemannian Newton on the SE-Sync objective (numpy and scipy, no gtsam): costs are the SE-Sync ``f``,
+    which equals the gtsam Frobenius problem's ``0.5 * sum`` error; ``values``/``problem`` are built on
+    demand (:meth:`PoseGraphSolution.gtsam_problem`)."""
+    from calgraph.estimation.posegraph.newton import riemannian_newton
+
+    nr = riemannian_newton(graph, start, max_iterations=max_iterations)
+    if on_iteration is not None:
+        for k in range(1, len(nr.costs)):
+            on_iteration(k, nr.costs[k - 1], nr.costs[k])
+    if not np.isfinite(nr.costs[-1]):
+        raise SolverError("optimisation produced a non-finite cost")
+    return PoseGraphSolution(
+        poses=nr.poses,
+        initial=start,
+        init_method=init_used,
+        optimizer="newton",
+        weights="sesync",
+        robust=None,
+        initial_cost=nr.costs[0],
+        final_cost=nr.costs[-1],
+        iterations=nr.iterations,
+        costs=nr.costs[1:],
+        time_s=nr.time_s,
+        inliers=np.ones(len(graph.edges), dtype=bool),
     )
 
 
