@@ -137,9 +137,9 @@ class Certificate:
     ``certified``: True (global optimum of the SE-Sync problem, up to
     ``tolerance``), False (the certificate matrix has ``negative_eigenvalues``
     eigenvalues below ``-tolerance``: a saddle or local optimum, or the
-    relaxation is not tight), None (could not be decided, see ``reason``).
-    ``stationarity``: max-norm of ``X S`` relative to ``max|M|`` (should be ~0
-    at a critical point). ``duality_gap``: ``f(X) - tr(Lambda)``; when
+    relaxation is not tight, or the point is not stationary), None (could not be decided, see ``reason``).
+    ``stationarity``: max-norm of ``X S`` (half the Riemannian gradient) relative to ``max(diag M)``;
+    certification needs it at most ``grad_tol`` (:func:`certify`). ``duality_gap``: ``f(X) - tr(Lambda)``; when
     ``S >= 0``, ``tr(Lambda)`` is a lower bound on the optimum (weak duality),
     so the gap bounds the suboptimality of ``X``; certification also requires
     ``gap <= gap_tol * f(X)``. ``min_eigenvalue``: smallest eigenvalue of ``S``
@@ -163,6 +163,7 @@ def certify(
     *,
     rel_tol: float = 1e-6,
     gap_tol: float = 1e-6,
+    grad_tol: float = 1e-6,
     estimate_min_eigenvalue: bool = False,
 ) -> Certificate:
     """Verify that ``poses`` are a global minimiser of the SE-Sync objective of ``graph``.
@@ -179,6 +180,13 @@ def certify(
         ``-delta`` count as zero.
     gap_tol
         Certification also needs ``f(X) - tr(Lambda) <= gap_tol * max(f(X), delta)``.
+    grad_tol
+        ... and stationarity: ``max|X S| / max(diag(M))`` (the Riemannian gradient is ``2 X S``;
+        the scale is that of ``delta``) at most ``grad_tol``. Without it a point that is not
+        critical can pass: the inertia test allows eigenvalues down to ``-delta`` and the gap is
+        ``tr(X S X^T)``, so a perturbed optimum whose translations are refit (gap ~ 0) and whose ``S``
+        dips less than ``delta`` below zero was certified (on MIT, a 0.01 rad perturbation at 2.8 times
+        the optimal cost). Solver outputs here reach 1e-16 .. 2e-8.
     estimate_min_eigenvalue
         Also estimate ``lambda_min(S)`` by shift-invert Lanczos (capped at 50
         restarts; None if it does not converge). The verdict never depends on it.
@@ -231,6 +239,13 @@ def certify(
         except Exception:  # noqa: BLE001  (informative only)
             min_eig = None
     gap_ok = gap <= gap_tol * max(cost, delta)
+    if stationarity > grad_tol:
+        why = (
+            f"not a critical point: the Riemannian gradient 2 X S has max|X S| = {stationarity:.3g} max(diag M), "
+            f"over {grad_tol:g} (optimise further)"
+            + (f"; S = M - Lambda has {n_neg} eigenvalue(s) below -{delta:.3g}" if n_neg else "")
+        )
+        return Certificate(False, cost, delta, n_neg, min_eig, stationarity, why, gap)
     if n_neg == 0 and gap_ok:
         why = f"S = M - Lambda is positive semidefinite; duality gap {gap:.3g} (global optimum)"
         return Certificate(True, cost, delta, 0, min_eig, stationarity, why, gap)

@@ -56,6 +56,54 @@ def test_certificate_true_at_the_optimum_false_elsewhere():
     assert cert_bad.sesync_cost > cert.sesync_cost
 
 
+def _perturbed(g: PoseGraph, poses: dict, eps: float, seed: int) -> dict:
+    """The rotations of ``poses`` times exp of a seeded random eps-sized rotation each, translations refit
+    (exactly optimal for those rotations: the duality gap ``tr(X S X^T)`` is then ~0)."""
+    from calgraph.estimation.geometry import so3_exp_batch
+    from calgraph.estimation.posegraph import rotations_translations, translations_given_rotations
+
+    ids = sorted(poses)
+    R, _ = rotations_translations(g.dim, np.stack([poses[v] for v in ids]))
+    rng = np.random.default_rng(seed)
+    if g.dim == 2:
+        th = rng.normal(size=len(ids)) * eps
+        E = np.stack([np.stack([np.cos(th), -np.sin(th)], -1), np.stack([np.sin(th), np.cos(th)], -1)], -2)
+    else:
+        E = so3_exp_batch(rng.normal(size=(len(ids), 3)) * eps)
+    return translations_given_rotations(g, {v: R[k] @ E[k] for k, v in enumerate(ids)})
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_perturbed_optimum_that_passes_the_eigenvalue_and_gap_tests_is_not_certified(seed):
+    """The certificate gates on stationarity: a perturbed optimum (0.001 rad, translations refit) has no
+    eigenvalue of S below -delta and a duality gap of ~0, but it is not a critical point, and its cost is
+    higher than the certified optimum's (by more than 1e-4 relative; Newton from it returns to the optimum)."""
+    g = datasets.load("pose3example-grid")
+    sol = solve_posegraph(g, init="chordal", weights="sesync", optimizer="newton")
+    opt = certify(g, sol.poses)
+    assert opt.certified is True and opt.stationarity <= 1e-10
+    bad = _perturbed(g, sol.poses, 1e-3, seed)
+    cert = certify(g, bad)
+    assert cert.negative_eigenvalues == 0 and cert.duality_gap <= 1e-6 * cert.sesync_cost  # would pass without it
+    assert cert.certified is False and "not a critical point" in cert.reason
+    assert cert.stationarity > 1e-5
+    assert sesync_cost(g, bad) > opt.sesync_cost * (1 + 1e-4)
+    back = solve_posegraph(g, initial=bad, weights="sesync", optimizer="newton")
+    assert back.final_cost == pytest.approx(opt.sesync_cost, rel=1e-10) and certify(g, back.poses).certified is True
+
+
+def test_a_2d_perturbed_optimum_at_nearly_three_times_the_cost_is_not_certified(shared_datasets):
+    """MIT (2-D): a 0.01 rad perturbation with refit translations costs 2.8 times the optimum, yet S has no
+    eigenvalue below -delta (delta = 1e-6 max(diag M) is large there) and the gap is ~0: it was certified."""
+    g = read_g2o(shared_datasets / "posegraph" / "MIT.g2o")
+    sol = solve_posegraph(g, init="chordal", weights="sesync", optimizer="newton")
+    bad = _perturbed(g, sol.poses, 1e-2, 0)
+    cert = certify(g, bad)
+    assert sesync_cost(g, bad) > 2.5 * sol.final_cost
+    assert cert.negative_eigenvalues == 0 and abs(cert.duality_gap) <= 1e-6 * cert.sesync_cost
+    assert cert.certified is False and "not a critical point" in cert.reason
+
+
 def test_published_optimum_and_certificate_on_csail(shared_datasets):
     g = read_g2o(shared_datasets / "posegraph" / "CSAIL.g2o")
     sol = solve_posegraph(g, init="chordal", weights="sesync")
