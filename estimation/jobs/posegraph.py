@@ -73,22 +73,26 @@ def _check_magnitudes(g: PoseGraph, path: str) -> PoseGraph:
     naming the vertex or the edge's line."""
     from calgraph.estimation.files import MAX_ABS_VALUE
 
-    for v, x in g.poses.items():
-        if np.any(np.abs(x) > MAX_ABS_VALUE):
-            raise InputError(f"vertex {v}: a pose value over the limit of {MAX_ABS_VALUE:g}", path=path)
-    for e in g.edges:
-        if np.any(np.abs(e.information) > _MAX_INFORMATION):
-            raise InputError(
-                f"edge {e.i}-{e.j}: an information value over the limit of {_MAX_INFORMATION:g}",
-                path=path,
-                line=e.line or None,
+    ids = list(g.poses)
+    if ids:
+        P = np.stack([np.asarray(g.poses[v], dtype=float) for v in ids])
+        bad = np.flatnonzero(np.any(np.abs(P) > MAX_ABS_VALUE, axis=1))
+        if len(bad):
+            raise InputError(f"vertex {ids[bad[0]]}: a pose value over the limit of {MAX_ABS_VALUE:g}", path=path)
+    if g.edges:  # vectorised over the edges (one Python loop over 10^4 edges took 0.3 s), the first offender named
+        info = np.abs(np.stack([e.information for e in g.edges])).reshape(len(g.edges), -1)
+        meas = np.abs(np.stack([e.measurement for e in g.edges]))
+        over_info = np.any(info > _MAX_INFORMATION, axis=1)
+        over_meas = np.any(meas > MAX_ABS_VALUE, axis=1)
+        bad = np.flatnonzero(over_info | over_meas)
+        if len(bad):
+            e = g.edges[int(bad[0])]
+            what = (
+                f"an information value over the limit of {_MAX_INFORMATION:g}"
+                if over_info[bad[0]]
+                else f"a measurement value over the limit of {MAX_ABS_VALUE:g}"
             )
-        if np.any(np.abs(e.measurement) > MAX_ABS_VALUE):
-            raise InputError(
-                f"edge {e.i}-{e.j}: a measurement value over the limit of {MAX_ABS_VALUE:g}",
-                path=path,
-                line=e.line or None,
-            )
+            raise InputError(f"edge {e.i}-{e.j}: {what}", path=path, line=e.line or None)
     return g
 
 

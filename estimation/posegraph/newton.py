@@ -110,6 +110,29 @@ def _retract(X: FloatArray, xi: FloatArray, n: int, d: int) -> FloatArray:
     return Y
 
 
+class _ReorderedLU:
+    """Sparse ``A x = b`` for a sequence of symmetric matrices with one sparsity pattern (the Newton systems):
+    SuperLU's fill-reducing ordering (MMD on ``A + A^T``) is computed at the first factorisation and
+    reused, each later matrix permuted once and factorised in that order ("NATURAL"), with the same fill.
+    (sphere2500's 15k x 15k system: 0.68 s instead of 0.80 s per factorisation, steps equal to 1e-11.)"""
+
+    def __init__(self) -> None:
+        self._q: NDArray[np.intp] | None = None
+
+    def solve(self, A: sp.csc_matrix, b: FloatArray) -> FloatArray:
+        """``A^-1 b`` (raises RuntimeError if SuperLU finds ``A`` singular)."""
+        opts = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
+        if self._q is None:
+            lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", **opts)
+            self._q = np.argsort(lu.perm_c)  # column perm_c[k] of L U is column k of A
+            return np.asarray(lu.solve(b))
+        q = self._q
+        lu = spla.splu(A[q][:, q].tocsc(), permc_spec="NATURAL", **opts)
+        x = np.empty_like(b)
+        x[q] = lu.solve(np.ascontiguousarray(b[q]))
+        return x
+
+
 def riemannian_newton(
     graph: PoseGraph,
     initial: dict[int, FloatArray],
@@ -145,6 +168,7 @@ def riemannian_newton(
     gnorm = float("inf")
     converged = False
     it = 0
+    lin = _ReorderedLU()
     while it < max_iterations:
         Rk = X[:, n:].reshape(d, n, d).transpose(1, 0, 2)
         J = _tangent_map(Rk, n, d)
@@ -157,10 +181,9 @@ def riemannian_newton(
         H = (2.0 * (J.T @ (K @ J))).tocsc()[keep][:, keep]
         Hd = H.diagonal()
         while True:
-            A = (H + mu * sp.diags(np.maximum(Hd, 1e-12 * scale))).tocsc()
+            A = H if mu == 0.0 else (H + mu * sp.diags(np.maximum(Hd, 1e-12 * scale))).tocsc()
             try:
-                lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-                step = lu.solve(-g)
+                step = lin.solve(A, -g)
             except RuntimeError:
                 step = None
             if step is not None and np.all(np.isfinite(step)):

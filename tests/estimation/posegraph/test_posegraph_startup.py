@@ -87,3 +87,25 @@ def test_newton_solution_builds_its_gtsam_problem_on_demand_with_the_same_cost()
     assert sol.initial_cost == pytest.approx(start.initial_cost, rel=1e-12)
     assert sol.gtsam_problem(g)[1] is problem  # built once
     assert np.isfinite(sol.final_cost)
+
+
+def test_magnitude_checks_name_the_first_offending_vertex_or_edge_line(tmp_path):
+    """The vectorised checks of the job report what the per-edge loop did: the first vertex, else the first
+    edge (information before measurement on one edge), with the edge's line."""
+    from calgraph.estimation.errors import InputError
+    from calgraph.estimation.jobs.posegraph import posegraph
+
+    info = " ".join(["1", "0", "0", "1", "0", "1"])
+    rows = ["VERTEX_SE2 0 0 0 0", "VERTEX_SE2 1 1 0 0", "VERTEX_SE2 2 2 0 0"]
+    cases = [
+        (rows + [f"EDGE_SE2 0 1 1 0 0 {info}", f"EDGE_SE2 1 2 1e200 0 0 {info}"], r"edge 1-2: a measurement", 5),
+        (rows + ["EDGE_SE2 0 1 1 0 0 1e150 0 0 1e150 0 1e150", f"EDGE_SE2 1 2 1e2 0 0 {info}"], r"edge 0-1: an in", 4),
+        (["VERTEX_SE2 0 0 0 0", "VERTEX_SE2 1 1e300 0 0", "VERTEX_SE2 2 2 0 0", f"EDGE_SE2 0 1 1 0 0 {info}",
+          f"EDGE_SE2 1 2 1 0 0 {info}"], r"vertex 1: a pose value", None),
+    ]  # fmt: skip
+    for k, (lines, message, line) in enumerate(cases):
+        p = tmp_path / f"m{k}.g2o"
+        p.write_text("\n".join(lines) + "\n")
+        with pytest.raises(InputError, match=message) as exc:
+            posegraph(input=str(p))
+        assert exc.value.line == line
