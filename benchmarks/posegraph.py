@@ -31,7 +31,7 @@ import numpy as np
 
 from calgraph.datasets.gtsam_data import gtsam_data_dir, shared_posegraph_dir
 from calgraph.datasets.posegraph_io import read_g2o, read_posegraph
-from calgraph.estimation.posegraph import PoseGraph, certify, solve_and_certify, solve_posegraph
+from calgraph.estimation.posegraph import PoseGraph, certify, polish_and_certify, solve_and_certify, solve_posegraph
 
 PUBLISHED = {"manhattan": 6.432e3, "CSAIL": 3.170e1, "intel": 5.235e1, "sphere2500": 1.687e3}
 SHIPPED = [
@@ -64,7 +64,7 @@ def sig4(x: float) -> str:
 def optima(quick: bool) -> str:
     rows = [
         "| graph | dim | poses | edges | init | iterations | SE-Sync f | published f* | 4-digit match "
-        "| certified | duality gap | solve s | certify (+ retry) s |",
+        "| certified | duality gap | solve s | certify (+ polish, retry) s |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     files: list[tuple[str, Path]] = []
@@ -80,6 +80,7 @@ def optima(quick: bool) -> str:
         sol = solve_posegraph(g, init="chordal", weights="sesync", max_iterations=300)
         t1 = time.perf_counter()
         cert = certify(g, sol.poses)
+        sol, cert = polish_and_certify(g, sol, cert, max_iterations=300)  # LM stopped short of stationarity
         t2 = time.perf_counter()
         if cert.certified is not True:  # the library's retry: Shonan initialisation
             sol, cert = solve_and_certify(g, init="shonan", max_iterations=300)
@@ -90,9 +91,10 @@ def optima(quick: bool) -> str:
         match = (
             "" if pub is None else ("yes" if sig4(sol.final_cost) == sig4(pub) else f"**no** ({sig4(sol.final_cost)})")
         )
+        how = "" if sol.optimizer == "lm" else f" ({sol.optimizer})"
         rows.append(
             f"| {name} | {g.dim} | {len(sol.poses)} | {len(g.edges)} | {sol.init_method.split(' ')[0]} | "
-            f"{sol.iterations} | {sol.final_cost:.6g} | {'' if pub is None else f'{pub:.4g}'} | {match} | "
+            f"{sol.iterations}{how} | {sol.final_cost:.6g} | {'' if pub is None else f'{pub:.4g}'} | {match} | "
             f"{verdict} | {gap} | {t1 - t0:.2f} | {t2 - t1:.2f} |"
         )
         print(rows[-1], file=sys.stderr, flush=True)
@@ -374,15 +376,67 @@ def speed(quick: bool) -> str:
     return "\n".join(rows)
 
 
+def _wall(cmd: list[str], env: dict[str, str]) -> float:
+    t = time.perf_counter()
+    subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    return time.perf_counter() - t
+
+
+def startup(quick: bool) -> str:
+    """Where a small ``calgraph posegraph --certify`` process spends its time: the interpreter, each import
+    of the run by itself (a fresh process each), ``--help``, and the whole run against its in-job time."""
+    sd = shared_posegraph_dir()
+    reps = 3 if quick else 5
+    env = {**os.environ, **ONE_THREAD}
+    py = sys.executable
+    probes = [
+        ("python -c pass", [py, "-c", "pass"]),
+        ("import numpy", [py, "-c", "import numpy"]),
+        ("import scipy.sparse.linalg", [py, "-c", "import scipy.sparse.linalg"]),
+        ("import gtsam (not imported by the Newton path)", [py, "-c", "import gtsam"]),
+        ("import rerun", [py, "-c", "import rerun"]),
+        ("import calgraph.datasets (the registry: every generator)", [py, "-c", "import calgraph.datasets"]),
+        (
+            "import the job (calgraph.estimation.jobs.posegraph)",
+            [py, "-c", "import calgraph.estimation.jobs.posegraph"],
+        ),
+        ("calgraph posegraph --help", [py, "-m", "calgraph", "posegraph", "--help"]),
+    ]
+    rows = ["| process | median s |", "| --- | --: |"]
+    times: dict[str, list[float]] = {label: [] for label, _ in probes}
+    runs: list[tuple[float, float]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        run = [py, "-m", "calgraph", "posegraph", "--certify", "--json", "--quiet", "--out", str(Path(tmp) / "x.rrd")]
+        if sd is not None:
+            run += ["--input", str(sd / "tinyGrid3D.g2o")]
+        for _ in range(reps):  # interleaved
+            for label, cmd in probes:
+                times[label].append(_wall(cmd, env))
+            t = time.perf_counter()
+            r = subprocess.run(run, capture_output=True, text=True, env=env, check=True)
+            runs.append((time.perf_counter() - t, float(json.loads(r.stdout)["time_s"])))
+    for label, _ in probes:
+        rows.append(f"| {label} | {statistics.median(times[label]):.2f} |")
+    name = "tinyGrid3D" if sd is not None else "pose3example-grid"
+    rows.append(
+        f"| calgraph posegraph --certify, {name}: whole process | {statistics.median(r[0] for r in runs):.2f} |"
+    )
+    rows.append(
+        f"| ... of which in the job (read, solve, certify, record) | {statistics.median(r[1] for r in runs):.2f} |"
+    )
+    return "\n".join(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions; skip the largest graphs")
-    ap.add_argument("--only", choices=["optima", "overhead", "robustness", "files", "speed"])
+    ap.add_argument("--only", choices=["optima", "overhead", "robustness", "files", "speed", "startup"])
     args = ap.parse_args()
     print(f"gtsam {gtsam.__version__ if hasattr(gtsam, '__version__') else '4.3'}, numpy {np.__version__}\n")
     if args.only in (None, "optima"):
         print(
-            "### Published optima and certificates (SE-Sync weights, chordal init, LM; Shonan retry if uncertified)\n"
+            "### Published optima and certificates (SE-Sync weights, chordal init, LM; Newton polish if not "
+            "stationary, Shonan retry if uncertified)\n"
         )
         print(optima(args.quick) + "\n")
     if args.only in (None, "overhead"):
@@ -391,6 +445,9 @@ def main() -> None:
     if args.only in (None, "speed"):
         print("### Time to a certified optimum: calgraph vs C++ SE-Sync (whole process, 1 thread, same run)\n")
         print(speed(args.quick) + "\n")
+    if args.only in (None, "startup"):
+        print("### Start-up of `calgraph posegraph` (fresh processes, 1 thread, interleaved, same run)\n")
+        print(startup(args.quick) + "\n")
     if args.only in (None, "files"):
         print("### Files read (per tag, per file)\n")
         print(files_read() + "\n")

@@ -426,9 +426,17 @@ def posegraph(
             result["certificate"] = {"reason": "no certificate for robust objectives"}
         else:
             from calgraph.estimation.posegraph import certify as certify_solution
-            from calgraph.estimation.posegraph import solve_and_certify
+            from calgraph.estimation.posegraph import polish_and_certify, solve_and_certify
 
             cert = certify_solution(graph, sol.poses)
+            if cert.certified is not True and cert.negative_eigenvalues == 0 and sol.optimizer != "newton":
+                ctx.log(f"certification: {cert.reason}; polishing with Riemannian Newton")
+                sol, cert = polish_and_certify(graph, sol, cert, max_iterations=max_iterations)
+                for key in ("final_cost", "sesync_cost"):
+                    result[key] = sol.final_cost
+                result["optimizer"] = sol.optimizer
+                result["iterations"] = sol.iterations
+                result["costs"] = sol.costs
             if cert.certified is not True:
                 ctx.log(
                     f"certification failed from {sol.init_method} init (f = {sol.final_cost:.6g}); retrying from Shonan"

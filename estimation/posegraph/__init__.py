@@ -61,6 +61,7 @@ if TYPE_CHECKING:
     from calgraph.estimation.posegraph.solve import (
         ROBUST_KERNELS,
         PoseGraphSolution,
+        polish_and_certify,
         solve_and_certify,
         solve_posegraph,
     )
@@ -86,6 +87,7 @@ _PUBLIC: dict[str, str] = {
     "translations_given_rotations": "init",
     "ROBUST_KERNELS": "options",
     "PoseGraphSolution": "solve",
+    "polish_and_certify": "solve",
     "solve_and_certify": "solve",
     "solve_posegraph": "solve",
     "Certificate": "certificate",
@@ -132,6 +134,7 @@ __all__ = [
     "odometry_edges",
     "pose2_log",
     "pose_from_matrix",
+    "polish_and_certify",
     "pose_matrix",
     "poses_to_values",
     "relative_pairs",

@@ -27,7 +27,14 @@ if TYPE_CHECKING:
 # gtsam, the gtsam problem (.build) and the shared optimiser loop (calgraph.estimation.solve) are imported
 # where used: the Riemannian Newton path (the SE-Sync objective, numpy and scipy) needs none of them
 
-__all__ = ["PoseGraphSolution", "ROBUST_KERNELS", "SOLVERS", "solve_and_certify", "solve_posegraph"]
+__all__ = [
+    "PoseGraphSolution",
+    "ROBUST_KERNELS",
+    "SOLVERS",
+    "polish_and_certify",
+    "solve_and_certify",
+    "solve_posegraph",
+]
 
 FloatArray = NDArray[np.float64]
 #: every optimizer: gtsam's batch ones (``calgraph.estimation.solve.OPTIMIZERS``), iSAM2, and Riemannian
@@ -365,10 +372,46 @@ def _newton(
     )
 
 
+def polish_and_certify(
+    graph: PoseGraph, sol: PoseGraphSolution, cert: Any, *, max_iterations: int = 100
+) -> tuple[PoseGraphSolution, Any]:
+    """Riemannian Newton steps from an SE-Sync solution whose certificate failed only for want of
+    stationarity (no eigenvalue of ``S`` below ``-delta``: e.g. LM/GN stopped at their cost tolerance,
+    still ``1e-6`` of the scale away from a critical point), then the certificate again.
+
+    Returns ``(sol, cert)`` unchanged when there is nothing to polish (certified, a negative eigenvalue,
+    not the SE-Sync objective, or Newton's own answer); else the polished solution, which keeps the
+    start (``init_method``, ``initial``, ``initial_cost``) and counts both runs' iterations and costs,
+    its ``optimizer`` e.g. ``"lm+newton"``.
+    """
+    from calgraph.estimation.posegraph.certificate import certify
+
+    if (
+        cert.certified is True
+        or cert.negative_eigenvalues != 0
+        or sol.weights != "sesync"
+        or sol.robust is not None
+        or sol.optimizer.endswith("newton")
+    ):
+        return sol, cert
+    polished = solve_posegraph(
+        graph, initial=sol.poses, weights="sesync", optimizer="newton", max_iterations=max_iterations
+    )
+    polished.init_method = sol.init_method
+    polished.initial = sol.initial
+    polished.initial_cost = sol.initial_cost
+    polished.optimizer = f"{sol.optimizer}+newton"
+    polished.iterations += sol.iterations
+    polished.costs = [*sol.costs, *polished.costs]
+    polished.time_s += sol.time_s
+    return polished, certify(graph, polished.poses)
+
+
 def solve_and_certify(graph: PoseGraph, *, init: str = "chordal", **kwargs: Any) -> tuple[PoseGraphSolution, Any]:
     """Solve the SE-Sync problem (``weights="sesync"``, Riemannian Newton unless ``optimizer`` says otherwise)
-    and certify it; if the certificate fails, retry once
-    from the Shonan initialisation (certifiable rotation averaging), keeping the better certified answer.
+    and certify it (after :func:`polish_and_certify` if another optimiser stopped short of a critical
+    point); if the certificate fails, retry once from the Shonan initialisation (certifiable rotation
+    averaging), keeping the better certified answer.
 
     Returns ``(solution, certificate)`` (:class:`calgraph.estimation.posegraph.certificate.Certificate`); the solution's
     ``init_method`` says which start won.
@@ -376,12 +419,13 @@ def solve_and_certify(graph: PoseGraph, *, init: str = "chordal", **kwargs: Any)
     from calgraph.estimation.posegraph.certificate import certify
 
     kwargs.setdefault("optimizer", "newton")
+    limit = int(kwargs.get("max_iterations", 100))
     sol = solve_posegraph(graph, init=init, weights="sesync", **kwargs)
-    cert = certify(graph, sol.poses)
+    sol, cert = polish_and_certify(graph, sol, certify(graph, sol.poses), max_iterations=limit)
     if cert.certified is True or init == "shonan":
         return sol, cert
     retry = solve_posegraph(graph, init="shonan", weights="sesync", **kwargs)
-    cert2 = certify(graph, retry.poses)
+    retry, cert2 = polish_and_certify(graph, retry, certify(graph, retry.poses), max_iterations=limit)
     if cert2.certified is True or retry.final_cost < sol.final_cost:
         retry.init_method = (
             f"{retry.init_method} (after {sol.init_method} gave an uncertified f = {sol.final_cost:.6g})"

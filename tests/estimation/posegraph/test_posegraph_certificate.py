@@ -118,3 +118,32 @@ def test_certificate_on_a_zero_cost_graph_and_matrix_edges():
     sol = solve_posegraph(g, init="odometry", weights="sesync")
     assert sol.final_cost == pytest.approx(0, abs=1e-20)
     assert certify(g, sol.poses).certified is True
+
+
+def test_an_lm_point_short_of_stationarity_is_polished_by_newton_and_then_certified():
+    """LM stopped after 2 iterations: S has no eigenvalue below -delta but the point is not critical, so it is
+    not certified; Newton steps from it reach the optimum of a full LM run (certified) and keep the start."""
+    from calgraph.estimation.posegraph import polish_and_certify
+
+    g = datasets.load("pose3example-grid")
+    short = solve_posegraph(g, init="chordal", weights="sesync", optimizer="lm", max_iterations=2)
+    cert = certify(g, short.poses)
+    assert cert.certified is False and cert.negative_eigenvalues == 0 and "not a critical point" in cert.reason
+    sol, cert2 = polish_and_certify(g, short, cert)
+    full = solve_posegraph(g, init="chordal", weights="sesync", optimizer="lm")
+    assert cert2.certified is True and sol.optimizer == "lm+newton"
+    assert sol.final_cost == pytest.approx(full.final_cost, rel=1e-10) and sol.final_cost < short.final_cost
+    assert sol.init_method == "chordal" and sol.initial_cost == short.initial_cost
+    assert sol.iterations > short.iterations and sol.costs[: len(short.costs)] == short.costs
+    # nothing to polish: a certified point, or Newton's own answer
+    assert polish_and_certify(g, sol, cert2)[0] is sol
+
+
+def test_the_job_polishes_a_short_lm_run_instead_of_restarting_from_shonan():
+    from calgraph.estimation.jobs.posegraph import posegraph
+
+    logs: list[str] = []
+    r = posegraph(dataset="pose3example-grid", optimizer="lm", certify=True, max_iterations=2, log=logs.append)
+    assert r["certified"] is True and r["optimizer"] == "lm+newton" and r["init"] == "chordal"
+    assert any("polishing with Riemannian Newton" in m for m in logs) and not any("Shonan" in m for m in logs)
+    assert r["final_cost"] == r["sesync_cost"] == pytest.approx(86.96096952572, rel=1e-11)
