@@ -24,22 +24,26 @@ from typing import Any
 
 import numpy as np
 
-from calgraph import datasets
 from calgraph.datasets.posegraph_io import read_g2o, read_posegraph, read_toro, read_tum, write_g2o, write_toro
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.jobs import _check
 from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
-from calgraph.estimation.posegraph import INITIALISATIONS, ROBUST_KERNELS, WEIGHTS, PoseGraph, solve_posegraph
-from calgraph.estimation.posegraph.graph import check_pose_only
+from calgraph.estimation.posegraph.graph import PoseGraph, check_pose_only
 from calgraph.estimation.posegraph.init import init_fallback_warning
+from calgraph.estimation.posegraph.options import (
+    ALIGNMENTS,
+    DEFAULT_DATASET,
+    DELTA_UNITS,
+    FORMATS,
+    INITIALISATIONS,
+    OPTIMIZERS,
+    ROBUST_KERNELS,
+    WEIGHTS,
+)
+from calgraph.estimation.posegraph.solve import solve_posegraph
 from calgraph.estimation.robust import check_width
 from calgraph.estimation.state.layout import log_posegraph
 from calgraph.estimation.state.store import SharedState
-
-DEFAULT_DATASET = "pose3example-grid"
-#: choices of the options
-FORMATS = ("auto", "g2o", "toro")
-OPTIMIZERS = ("lm", "gn", "dogleg", "isam2", "newton")
 
 __all__ = ["posegraph", "DEFAULT_DATASET"]
 
@@ -48,6 +52,8 @@ def _load(input: str | None, dataset: str | None, format: str) -> PoseGraph:
     if input:
         reader = {"auto": read_posegraph, "g2o": read_g2o, "toro": read_toro}[format]
         return _check_magnitudes(reader(input), input)
+    from calgraph import datasets  # the registry imports every generator: only for --dataset
+
     name = dataset or DEFAULT_DATASET
     datasets.info(name, kind="posegraph", field="--dataset")
     g = datasets.load(name)
@@ -67,22 +73,26 @@ def _check_magnitudes(g: PoseGraph, path: str) -> PoseGraph:
     naming the vertex or the edge's line."""
     from calgraph.estimation.files import MAX_ABS_VALUE
 
-    for v, x in g.poses.items():
-        if np.any(np.abs(x) > MAX_ABS_VALUE):
-            raise InputError(f"vertex {v}: a pose value over the limit of {MAX_ABS_VALUE:g}", path=path)
-    for e in g.edges:
-        if np.any(np.abs(e.information) > _MAX_INFORMATION):
-            raise InputError(
-                f"edge {e.i}-{e.j}: an information value over the limit of {_MAX_INFORMATION:g}",
-                path=path,
-                line=e.line or None,
+    ids = list(g.poses)
+    if ids:
+        P = np.stack([np.asarray(g.poses[v], dtype=float) for v in ids])
+        bad = np.flatnonzero(np.any(np.abs(P) > MAX_ABS_VALUE, axis=1))
+        if len(bad):
+            raise InputError(f"vertex {ids[bad[0]]}: a pose value over the limit of {MAX_ABS_VALUE:g}", path=path)
+    if g.edges:  # vectorised over the edges (one Python loop over 10^4 edges took 0.3 s), the first offender named
+        info = np.abs(np.stack([e.information for e in g.edges])).reshape(len(g.edges), -1)
+        meas = np.abs(np.stack([e.measurement for e in g.edges]))
+        over_info = np.any(info > _MAX_INFORMATION, axis=1)
+        over_meas = np.any(meas > MAX_ABS_VALUE, axis=1)
+        bad = np.flatnonzero(over_info | over_meas)
+        if len(bad):
+            e = g.edges[int(bad[0])]
+            what = (
+                f"an information value over the limit of {_MAX_INFORMATION:g}"
+                if over_info[bad[0]]
+                else f"a measurement value over the limit of {MAX_ABS_VALUE:g}"
             )
-        if np.any(np.abs(e.measurement) > MAX_ABS_VALUE):
-            raise InputError(
-                f"edge {e.i}-{e.j}: a measurement value over the limit of {MAX_ABS_VALUE:g}",
-                path=path,
-                line=e.line or None,
-            )
+            raise InputError(f"edge {e.i}-{e.j}: {what}", path=path, line=e.line or None)
     return g
 
 
@@ -305,8 +315,6 @@ def posegraph(
     _check.text(stamps, "--stamps", optional=True)
     t_max_diff = _check.number(t_max_diff, "--t-max-diff")
     t_offset = _check.number(t_offset, "--t-offset")
-    from calgraph.estimation.posegraph.metrics import ALIGNMENTS, DELTA_UNITS
-
     _check.choice(align, ALIGNMENTS, "--align")
     _check.choice(delta_unit, DELTA_UNITS, "--delta-unit")
     delta = _check.number(delta, "--delta")
@@ -418,9 +426,17 @@ def posegraph(
             result["certificate"] = {"reason": "no certificate for robust objectives"}
         else:
             from calgraph.estimation.posegraph import certify as certify_solution
-            from calgraph.estimation.posegraph import solve_and_certify
+            from calgraph.estimation.posegraph import polish_and_certify, solve_and_certify
 
             cert = certify_solution(graph, sol.poses)
+            if cert.certified is not True and cert.negative_eigenvalues == 0 and sol.optimizer != "newton":
+                ctx.log(f"certification: {cert.reason}; polishing with Riemannian Newton")
+                sol, cert = polish_and_certify(graph, sol, cert, max_iterations=max_iterations)
+                for key in ("final_cost", "sesync_cost"):
+                    result[key] = sol.final_cost
+                result["optimizer"] = sol.optimizer
+                result["iterations"] = sol.iterations
+                result["costs"] = sol.costs
             if cert.certified is not True:
                 ctx.log(
                     f"certification failed from {sol.init_method} init (f = {sol.final_cost:.6g}); retrying from Shonan"
@@ -478,8 +494,8 @@ def posegraph(
         bad = [k for k in keys if k not in sol.poses]
         if bad:
             raise InputError(f"no vertex {bad[0]}", field="--marginals")
-        assert sol.problem is not None
-        result["marginals"] = {str(k): v for k, v in marginal_covariances(sol.problem.graph, sol.values, keys).items()}
+        values, problem = sol.gtsam_problem(graph)
+        result["marginals"] = {str(k): v for k, v in marginal_covariances(problem.graph, values, keys).items()}
     if write:
         out = dataclasses.replace(graph, poses=dict(sol.poses), landmarks=dict(sol.landmarks), unknown=[])
         (write_toro if os.fspath(write).endswith(".graph") else write_g2o)(out, write)
