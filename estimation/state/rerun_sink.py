@@ -15,7 +15,7 @@ finds the file complete (its RRD footer, written last). Rerun's file writer does
 file itself: it writes into a pipe (``/dev/fd/N``), and a thread of this module copies the bytes
 into the temporary file with ordinary ``os.write`` calls. A write that fails there (no space left,
 a quota) is an ``OSError`` of ours: the temporary file is removed at once, the rest of the stream is
-read and dropped so Rerun's writer never blocks, and closing the sink raises. (Rerun 0.41's own
+read and dropped so Rerun's writer never blocks, and the sink's next write (or its closing) raises. (Rerun 0.41's own
 writer, given the file, could stall for good on a full disk.) The bytes are Rerun's, unchanged: the
 file is the one ``rec.save`` writes. A write that fails (the folder missing, read-only or a file, a
 name too long, no space left) is an :class:`~calgraph.estimation.errors.InputError` naming
@@ -127,6 +127,9 @@ class RerunSink:
         self.closed = False
 
     def on_write(self, write: Write) -> None:
+        pipe = self._pipe
+        if isinstance(pipe, _PipeWriter) and pipe.error is not None:
+            raise pipe.error  # the recording cannot be written (no space left): stop the run now
         rec = self.rec
         rec.set_time("step", sequence=write.step)
         if write.time_s is not None:

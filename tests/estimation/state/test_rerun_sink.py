@@ -88,19 +88,25 @@ def test_the_recording_is_the_one_rerun_writes_itself(tmp_path, monkeypatch, pip
 
 
 _FILL_UP = """
-import sys, numpy as np
+import sys, time, numpy as np
 from calgraph.estimation.errors import InputError
 from calgraph.estimation.state import SharedState
 from calgraph.estimation.state.rerun_sink import open_recording
 state = SharedState()
 state.add_sink(open_recording("t", out=sys.argv[1] + "/big.rrd"))
 rng = np.random.default_rng(0)
-for k in range(60):  # 60 x 24 KB of points, ~1.4 MB: the 256 KiB disk fills up during the run
-    state.set_time(step=k)
-    state.points("world/points", rng.normal(size=(2000, 3)))
 try:
-    state.close()
+    for k in range(60):  # 60 x 24 KB of points, ~1.4 MB: the 256 KiB disk fills up during the run
+        state.set_time(step=k)
+        state.points("world/points", rng.normal(size=(2000, 3)))  # raises once the copy failed
+        time.sleep(0.1)  # a run that takes its time: 6 s, the disk is full after about 10 writes
+    state.close()  # or here, if the copy fails after the last write
 except InputError as exc:
+    print(f"stopped at write {k}")
+    sink = state.sinks[0]
+    if not sink.closed:  # what the CLI does with a run that failed (cli._abandon)
+        sink.rec.disconnect()
+        sink.discard()
     print(exc)
     sys.exit(2)
 """
@@ -109,7 +115,8 @@ except InputError as exc:
 @pytest.mark.slow
 def test_a_disk_that_fills_up_during_the_run(tmp_path):
     """A 256 KiB tmpfs filled by the recording itself, in a process of its own (a hang is a failure, not a
-    stuck suite): the error names the file and says why, nothing is left, the run ends at once."""
+    stuck suite): the error names the file and says why, nothing is left, the run stops at its next
+    write to the recording."""
     import os
     import subprocess
     import sys
@@ -132,6 +139,7 @@ def test_a_disk_that_fills_up_during_the_run(tmp_path):
         assert p.returncode == 2, p.stderr
         assert "no space left on the device" in p.stdout and "big.rrd" in p.stdout and "--out" in p.stdout
         assert "Traceback" not in p.stderr
+        assert int(p.stdout.split("stopped at write ")[1].split()[0]) < 55  # not only when it closes
         assert os.listdir(d) == []
     finally:
         subprocess.run(["umount", "-l", str(d)], check=False)
