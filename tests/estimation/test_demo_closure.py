@@ -68,9 +68,7 @@ def test_drift_of_one_view_matches_first_order_propagation():
     T0 = np.eye(3)
     T0[:2, :2], T0[:2, 2] = _rot(theta), [0.4, -0.2]
     pb = (np.linalg.inv(T0) @ np.c_[pa, np.ones(5)].T).T[:, :2]
-    # every A centre seen from A's last view (the longest chain); every B centre from B's first view (no drift
-    # since B's origin)
-    v = len(world.views_a) - 1
+    v = 4  # every A centre seen from A's view 4; every B centre from B's first view (no drift since B's origin)
     a = _area("A", pa, np.full(5, v))
     b = _area("B", pb, np.zeros(5, dtype=int))
     merge = SimpleNamespace(matches=np.c_[np.arange(5), np.arange(5)])
