@@ -73,10 +73,8 @@ class DemoConfig:
 
     @classmethod
     def small(cls, seed: int = 0) -> DemoConfig:
-        """A reduced demo: fewer arm stations, a shorter detour, and 4 view points per area instead of 6
-        (two facing the shared strip, two the area's own objects): a third less rendering, range from flow
-        and clustering."""
-        return cls(seed=seed, n_stations=10, detour_steps=12, views_per_area=4)
+        """A reduced demo: fewer arm stations and a shorter detour."""
+        return cls(seed=seed, n_stations=10, detour_steps=12)
 
 
 @dataclass(frozen=True)

@@ -12,11 +12,7 @@ FORMATS_DOC = "output: docs/formats.md#json-outputs (the stages of --json)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--small",
-        action="store_true",
-        help="a reduced world (fewer arm stations, shorter detour, 4 view points per area instead of 6)",
-    )
+    p.add_argument("--small", action="store_true", help="a reduced world (fewer arm stations, shorter detour)")
     p.add_argument("--plot", metavar="FILE.png", help="also save a top-down picture of the run (matplotlib)")
 
 
