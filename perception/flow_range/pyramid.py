@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import cv2
@@ -46,5 +47,14 @@ def upsample_inverse_range(q_c: FloatArray, shape: tuple[int, int]) -> NDArray[n
     if not good.all():  # the median only when a pixel needs it
         q_c = np.where(good, q_c, np.median(q_c[good]) if good.any() else 1.0)
     q_c = q_c.astype(np.float32)
-    cols, rows = np.meshgrid(np.arange(w, dtype=np.float32) / 2, np.arange(h, dtype=np.float32) / 2)
+    cols, rows = _half_grid(h, w)
     return cv2.remap(q_c, cols, rows, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+@functools.lru_cache(maxsize=8)
+def _half_grid(h: int, w: int) -> tuple[FloatArray, FloatArray]:
+    """(H, W) float32 column and row positions (col / 2, row / 2) of the fine pixels in the coarse level, read-only."""
+    cols, rows = np.meshgrid(np.arange(w, dtype=np.float32) / 2, np.arange(h, dtype=np.float32) / 2)
+    cols.flags.writeable = False
+    rows.flags.writeable = False
+    return cols, rows

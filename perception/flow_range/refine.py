@@ -95,6 +95,23 @@ def _start_inverse_range(x: np.float32, q_lo: np.float32, fill: np.float32) -> n
 
 
 @device
+def _rint(x: float) -> float:
+    """``numpy.rint`` of a float64 (round half to even) by adding and subtracting 2^52, without a library call.
+
+    For ``|x| < 2^52`` the sum lands where float64 spacing is 1, so the addition rounds ``x`` to an integer in the
+    current (nearest, ties to even) mode and the subtraction is exact; larger values, inf and NaN are returned as
+    they are (only the sign of a zero result may differ from ``numpy.rint``).
+    """
+    big = 4503599627370496.0  # 2^52
+    y = (x - big) + big
+    if x >= 0:
+        y = (x + big) - big
+    if not abs(x) < big:
+        y = x
+    return y
+
+
+@device
 def _landing(
     inv_range: FloatArray,
     q_lo: np.float32,
@@ -151,8 +168,8 @@ def _warp_maps(
         for j in range(w):
             for p in range(T_k_ref.shape[0]):
                 pc, pr, ok = _landing(inv_range, q_lo, fill, dc, T_k_ref, p, model, prm, i, j, h, w)
-                fx = pc - np.rint(pc * 32.0) / 32.0
-                fy = pr - np.rint(pr * 32.0) / 32.0
+                fx = pc - _rint(pc * 32.0) / 32.0
+                fy = pr - _rint(pr * 32.0) / 32.0
                 corr[p, i, j] = gx[i, j] * fx + gy[i, j] * fy
                 inside[p, i, j] = ok
                 if not ok:
