@@ -20,7 +20,8 @@ Usage: ``python -m benchmarks.mapmerge [--quick]``; prints markdown tables.
    priors of 0.5-5 deg / 0.05-0.5 m stated sigma): success, wrong merges and the error against
    the oracle (factor graph on the true matches, no robust kernel) of the joint association
    (the default) and of the paper's association (``association="paper"``, today's main), with
-   the prior (within its 3 sigma), without it, and with a prior 4-8 sigma off on one axis.
+   the prior (within its 3 sigma), without it, and with a prior 4-8 sigma off on one axis
+   (``--scenes N`` seeds 0..N-1, default 100), and why each refused target scene was refused.
 5. Speed on 500-point maps (``--part speed500``): the joint association with and without the
    prior against the paper's association in the same run.
 """
@@ -206,6 +207,24 @@ def speed_table(n_scenes: int, ransac_iterations: int) -> str:
     return "\n".join(lines)
 
 
+_FAIL_REASONS: dict = {}
+
+
+def _reason(msg: str) -> str:
+    """A short class of a refusal's message."""
+    if "another transform" in msg:
+        return "rival"
+    if "only" in msg and "overlapping view field are matched" in msg:
+        return "share"
+    if "too few common points" in msg:
+        return "too few"
+    if "sigma from the prior" in msg:
+        return "prior"
+    if "chi-square" in msg:
+        return "fit"
+    return "other"
+
+
 def _run(p, assoc: str, prior: bool):
     """(outcome, time s, rot ratio, trans ratio): outcome "ok", "wrong" or "fail" against the oracle."""
     cfg = mm.MatchConfig(association=assoc, gravity_aligned=p.gravity_aligned)
@@ -218,7 +237,8 @@ def _run(p, assoc: str, prior: bool):
             prior_T_a_b=p.prior_T_a_b if prior else None,
             prior_cov=p.prior_cov if prior else None,
         )
-    except mm_errors.DegenerateError:
+    except mm_errors.DegenerateError as ex:
+        _FAIL_REASONS[id(p)] = str(ex)
         return "fail", time.perf_counter() - t0, np.nan, np.nan
     dt = time.perf_counter() - t0
     orc = mm.estimate_transform(p.map_a, p.map_b, p.true_matches, p.true_T_a_b, robust="none")
@@ -233,12 +253,25 @@ def scenes_table(n_scenes: int, with_paper: bool) -> str:
     if with_paper:
         conds += [("paper", "prior"), ("paper", "none")]
     rows: dict = {c: [] for c in conds}
+    fails: dict = {c: [] for c in conds}
     for seed in tqdm(range(n_scenes), desc="scenes", file=sys.stderr):
         sc = make_merge_scene(seed)
         bad = make_merge_scene(seed, prior_outlier=True)
         for assoc, kind in conds:
             p = bad.pair if kind == "outlier" else sc.pair
-            rows[(assoc, kind)].append((sc.n_common, *_run(p, assoc, kind != "none")))
+            _FAIL_REASONS.pop(id(p), None)
+            res = _run(p, assoc, kind != "none")
+            rows[(assoc, kind)].append((sc.n_common, *res))
+            if res[0] == "fail":
+                fails[(assoc, kind)].append(
+                    (
+                        seed,
+                        sc.params["layout"],
+                        "4dof" if p.gravity_aligned else "6dof",
+                        sc.n_common,
+                        _reason(_FAIL_REASONS.get(id(p), "")),
+                    )
+                )
     lines = [
         "| association | prior | scenes | target scenes (common points) | merged correctly in target | "
         "wrong merges (all scenes) | within 1.05x oracle (rot and trans) | ratio to oracle, max | median time [s] |",
@@ -259,6 +292,23 @@ def scenes_table(n_scenes: int, with_paper: bool) -> str:
             f"({100 * ok_t / max(len(tgt), 1):.1f} %) | {wrong} | {within}/{len(ok)} | {worst:.3f} | "
             f"{np.median([r[2] for r in R]):.2f} |"
         )
+    lines += [
+        "",
+        "Refusals in the target scenes (seed, layout, mode, common points, why: share = the best "
+        "hypothesis explains under half its overlap, rival = an incompatible one matches nearly as many, "
+        "too few = under the minimum of common points, prior = too far from the prior):",
+        "",
+    ]
+    for assoc, kind in conds:
+        need = 6 if kind == "prior" else 10
+        f = [x for x in fails[(assoc, kind)] if x[3] >= need]
+        if kind == "outlier":  # refusing is what this row should do: how often for which reason
+            why = sorted({e for *_x, e in f})
+            lines.append(
+                f"- {assoc} / {kind}: " + (", ".join(f"{sum(x[4] == w for x in f)} {w}" for w in why) or "none")
+            )
+            continue
+        lines.append(f"- {assoc} / {kind}: " + (", ".join(f"{a} {b} {c} {d} {e}" for a, b, c, d, e in f) or "none"))
     return "\n".join(lines)
 
 
@@ -299,6 +349,7 @@ def main() -> None:
         default="all",
         help="which table",
     )
+    ap.add_argument("--scenes", type=int, default=None, help="varied scenes: how many (default 100, 12 quick)")
     ap.add_argument("--with-paper", action="store_true", help="varied scenes: also the paper's association (slow)")
     args = ap.parse_args()
     n = 8 if args.quick else 50
@@ -315,7 +366,7 @@ def main() -> None:
         print("\n### Speed (two maps of about 500 points)\n")
         print(speed_table(ns, 4000 if args.quick else 20000), flush=True)
     if args.part in ("all", "scenes"):
-        n_sc = 12 if args.quick else 40
+        n_sc = args.scenes or (12 if args.quick else 100)
         print(f"\n### Varied scenes ({n_sc} scenes of datasets.mapmerge_scenes)\n")
         print(scenes_table(n_sc, with_paper=args.with_paper), flush=True)
     if args.part in ("all", "speed500"):

@@ -60,7 +60,9 @@ def cross_check_casadi(
         ra = ca.DM(Wa) @ (ca.DM(map_a.points[i, :dim]) - Lm)
         rb = ca.DM(Wb) @ (R.T @ (Lm - t) - ca.DM(map_b.points[j, :dim]))
         f += casadi_cost(ca.dot(ra, ra), est.robust, robust_k) + casadi_cost(ca.dot(rb, rb), est.robust, robust_k)
-    sol = minimize(x, f, name="the map-merge cost", max_iterations=500, tolerance=1e-12)
+    # IPOPT's KKT tolerance: at 1e-12 it ran out of iterations on victoria_split from a start 1e-15 away
+    # from one where it converged; at 1e-10 it stops at the same optimum (8.9e-9 deg from gtsam's)
+    sol = minimize(x, f, name="the map-merge cost", max_iterations=500, tolerance=1e-10)
     xs = sol.x
     if planar:
         thv = float(np.arctan2(T0[1, 0], T0[0, 0])) + xs[2]

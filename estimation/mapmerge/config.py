@@ -67,6 +67,10 @@ class MatchConfig:
         and tight distance tolerances.
     min_matches
         Fewest common points accepted (default 4 in 3-D, 3 planar).
+    min_matches_no_prior
+        Fewest common points accepted without a prior (association "joint"): a few jointly compatible
+        pairings under a wrong transform whose overlap is small can explain most of that overlap by
+        coincidence (measured: a 4-point match rotated by 159 deg); the prior is evidence that these lack.
     min_explained
         The matches must cover at least this fraction of the points that lie in the
         overlapping view field under the final ``T_a_b`` (of the map with fewer such
@@ -106,9 +110,14 @@ class MatchConfig:
     vote_neighbours, vote_seeds, vote_extend, vote_budget
         The pair-vote search (tried first): each point's nearest neighbours form the pairs that vote,
         the best-voted correspondences are the seeds, at most ``vote_extend`` of their consistent
-        cliques are extended, and more than ``vote_budget`` agreeing pair matches skip it.
+        cliques are extended; when the pairs' distance windows would hold more than ``vote_budget``
+        candidates, only A's most selective pairs vote.
+    vote_supporters, vote_cliques, vote_fits
+        Per seed, its most informative supporters and the greedy cliques grown among them (one per
+        start); the candidates fitted with trimming that are ranked by their whole-map support.
     vote_fallback
-        When the pair-vote search does not explain the overlap, also run the minimal-set search.
+        Unless the pair-vote search explains the overlap or found a clear winner (an acceptable
+        hypothesis with twice the pairings of any incompatible one), also run the minimal-set search.
     """
 
     evaluation: str = "gradual"
@@ -131,6 +140,7 @@ class MatchConfig:
     max_hypotheses: int = 2000
     min_matches: int | None = None
     min_explained: float = 0.5
+    min_matches_no_prior: int = 6
     min_explained_prior: float = 0.25
     seed: int = 0
     association: str = "joint"
@@ -150,7 +160,7 @@ class MatchConfig:
     vote_neighbours: int = 16
     vote_seeds: int = 200
     vote_extend: int = 30
-    vote_budget: int = 4_000_000
+    vote_budget: int = 1_500_000
     vote_supporters: int = 48
     vote_cliques: int = 3
     vote_fits: int = 40

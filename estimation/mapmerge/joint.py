@@ -3,7 +3,8 @@
 The transform is linearised at a point ``T`` with the *left* perturbation ``x``: ``R <- Exp(w) R``,
 ``t <- t + dt``. Three modes: ``"6dof"`` (``x = (w, dt)``, 6), ``"4dof"`` (levelled maps, rotation
 about z only: ``x = (w_z, dt)``, 4) and ``"planar"`` (``x = (theta, dt_x, dt_y)``, 3). A pairing
-``(i, j)`` predicts ``a_i = R b_j + t + J_ij x + noise(C_a_i + R C_b_j R^T)``; a prior is
+``(i, j)`` predicts ``a_i = R b_j + t + J_ij x + noise(C_a_i + R C_b_j R^T)`` (``J_ij`` with the lever
+arm ``R b_j``, as the perturbation rotates ``R`` only); a prior is
 ``x ~ N(e0, P)``. The *joint* Mahalanobis distance of a set of pairings (Neira & Tardos 2001),
 ``D^2 = r^T (C + J P J^T)^-1 r``, is computed in information form,
 ``D^2 = s - eta^T Lambda^-1 eta``, so that adding one pairing raises it by exactly the
@@ -11,10 +12,12 @@ innovation's ``nu^T S^-1 nu`` (:class:`JointState`).
 
 - :func:`jcbb`: joint compatibility branch and bound (exact on small problems, node budget).
 - :func:`associate`: the association used by :func:`~calgraph.estimation.mapmerge.pipeline.merge_maps`:
-  the prior as the first hypothesis, then 4-point minimal sets (3-point in 4-DOF and planar)
-  drawn around spatially stratified anchors, ranked by the joint Mahalanobis distance of their
-  pair-distance invariants *before* any Kabsch fit, each fitted hypothesis extended by joint
-  compatibility; stops early once a hypothesis explains the overlap.
+  JCBB around the prior when one is given; then seeds from pair-invariant votes grown into
+  cliques of consistent pairings (:func:`_search_votes`); only if those find nothing acceptable,
+  4-point minimal sets (3-point in 4-DOF and planar) drawn around spatially stratified anchors,
+  ranked by the joint Mahalanobis distance of their pair-distance invariants *before* any Kabsch
+  fit. Each hypothesis is extended by joint compatibility; the search stops early once one
+  explains the overlap. The chosen one explains enough of its overlap (then the most pairings).
 - :func:`joint_test`: the acceptance of a matching: the fit's chi-square, the consistency with the
   prior under the prior's and the estimate's covariances, and the share of the overlap explained.
 """
@@ -48,7 +51,6 @@ __all__ = [
 ]
 
 MODES = ("6dof", "4dof", "planar")
-_DEBUG: dict | None = None
 
 
 def _npar(mode: str) -> int:
@@ -60,7 +62,8 @@ def _dim(mode: str) -> int:
 
 
 def _jacobian(q: FloatArray, mode: str) -> FloatArray:
-    """(n, dim, npar) derivative of the predicted point ``q = R b + t`` (n, 3) w.r.t. the left perturbation."""
+    """(n, dim, npar) derivative of the predicted point ``R b + t`` w.r.t. the left perturbation, given the
+    rotated point ``q = R b`` (n, 3) (:func:`retract` rotates ``R`` only, so the lever arm excludes ``t``)."""
     n = len(q)
     x, y, z = q[:, 0], q[:, 1], q[:, 2]
     if mode == "planar":
@@ -174,7 +177,7 @@ class _Maps:
         q = self.b.points[j] @ R.T + T[:3, 3]
         r = (self.a.points[i] - q)[:, :d]
         C = (self.Ca[i] + np.einsum("ij,njk,lk->nil", R, self.Cb[j], R))[:, :d, :d]
-        return r, _jacobian(q, self.mode), C
+        return r, _jacobian(q - T[:3, 3], self.mode), C
 
 
 @dataclass
@@ -266,7 +269,7 @@ def _candidates(
     d = _dim(maps.mode)
     jj = np.arange(maps.b.n_points) if obs is None else obs
     q = maps.b.points[jj] @ T[:3, :3].T + T[:3, 3]
-    J = _jacobian(q, maps.mode)
+    J = _jacobian(q - T[:3, 3], maps.mode)
     spread = np.sqrt(np.clip(np.linalg.eigvalsh(np.einsum("nip,pq,njq->nij", J, cov, J))[:, -1], 0, None))
     g = np.sqrt(_gate(d, cfg.gate_probability))
     radius = g * (maps.sig_b[jj] + spread + float(np.max(maps.sig_a, initial=0.0)))
@@ -611,27 +614,52 @@ def associate(
     t_prior = time.perf_counter()
     if not stopped:
         n_sets, stopped = _search_votes(maps, cfg, prior, results, explains)
-    if not stopped and cfg.vote_fallback:
+
+    def acceptable(r: JointState) -> bool:
+        if r.n < (need if prior is not None else max(need, cfg.min_matches_no_prior)) or not r.solvable():
+            return False
+        share = r.n / max(_overlap_count(maps, r.estimate()[0]), 1)
+        return share >= (cfg.min_explained if prior is None else cfg.min_explained_prior)
+
+    def dominant() -> bool:
+        # an acceptable hypothesis with at least twice the pairings of any that is not a variant of it
+        ok = [r for r in results if acceptable(r)]
+        if not ok:
+            return False
+        best = max(ok, key=lambda r: r.n)
+        mine = set(best.pairs)
+        rival = max((r.n for r in results if len(mine & set(r.pairs)) < 0.5 * r.n), default=0)
+        return best.n >= 2 * rival
+
+    # the minimal-set search only when the votes found no clear winner the acceptance test could take
+    if not stopped and cfg.vote_fallback and not dominant():
         res, n_more, stopped = _search_sets(maps, cfg, prior, rng, results, explains)
         n_sets += n_more
     t_sets = time.perf_counter()
     good = [r for r in results if r.n >= 1 and r.solvable()]
     if not good:
         raise DegenerateError("the transform T_a_b", "no hypothesis: no congruent sets of points in the two maps")
-    good.sort(key=lambda r: (-r.n, r.d2()))
+    # the share of its own overlapping view field each hypothesis explains: those that explain enough
+    # (the acceptance test's share) first, then the most pairings
+    need_share = cfg.min_explained if prior is None else cfg.min_explained_prior
+    need_n = need if prior is not None else max(need, cfg.min_matches_no_prior)
+    share = {id(r): r.n / max(_overlap_count(maps, r.estimate()[0]), 1) for r in good}
+    good.sort(key=lambda r: (share[id(r)] < need_share or r.n < need_n, -r.n, r.d2()))
     best = _reassign(maps, good[0], cfg, prior)
     T, cov = best.estimate()
     runner = 0
     mine = set(best.pairs)
     for r in good[1:]:
-        # a rival: shares under half of its pairings with the chosen one, and its transform differs
-        if len(mine & set(r.pairs)) >= 0.5 * r.n:
+        # a rival: shares under half of its pairings with the chosen one, its transform differs, and it
+        # explains at least half the share of its overlap that the chosen one does (or has 1.5x its pairings)
+        if len(mine & set(r.pairs)) >= 0.5 * r.n or r.n <= runner:
+            continue
+        if share[id(r)] < 0.5 * share[id(good[0])] and r.n < 1.5 * good[0].n:
             continue
         Tr, _ = r.estimate()
         e = left_error(T, Tr, mode)
         if float(e @ np.linalg.solve(cov + np.linalg.inv(r.Lam), e)) > _gate(p, 0.9999):
             runner = r.n
-            break
     M = np.asarray(best.pairs, dtype=np.int64).reshape(-1, 2)
     M = M[np.argsort(M[:, 0])]
     return JointMatching(
@@ -804,9 +832,9 @@ def _search_sets(
     return None, n_sets, False
 
 
-def _preverify_m(maps: _Maps, T: FloatArray, probability: float, loose: bool = False) -> FloatArray:
+def _preverify_m(maps: _Maps, T: FloatArray, probability: float) -> FloatArray:
     """For each hypothesis (H, 4, 4), how many B points (up to 300 of them) have their nearest A point
-    within the Mahalanobis gate of both covariances, loosened for the fit's own error (more if ``loose``)."""
+    within the Mahalanobis gate of both covariances (doubled, plus 2 cm: the fit's own error), one-to-one."""
     d = _dim(maps.mode)
     nb = maps.b.n_points
     sub = np.arange(nb) if nb <= 300 else np.linspace(0, nb - 1, 300).astype(np.int64)
@@ -816,7 +844,7 @@ def _preverify_m(maps: _Maps, T: FloatArray, probability: float, loose: bool = F
     r = (maps.a.points[idx] - q)[..., :d]
     R_ = T[:, :3, :3]
     C = maps.Ca[idx] + np.einsum("hij,njk,hlk->hnil", R_, maps.Cb[sub], R_)
-    C = (4.0 if loose else 2.0) * C[..., :d, :d] + ((0.05 if loose else 0.02) ** 2) * np.eye(d)
+    C = 2.0 * C[..., :d, :d] + (0.02**2) * np.eye(d)
     m2 = np.einsum("hni,hni->hn", r, np.linalg.solve(C, r[..., None])[..., 0])
     ok = m2 <= _gate(d, probability)
     # one-to-one: a point of A explains one point of B
@@ -827,17 +855,11 @@ def _preverify_m(maps: _Maps, T: FloatArray, probability: float, loose: bool = F
 
 
 def _near_any(Ts: FloatArray, T: FloatArray) -> bool:
-    """:func:`_near` of ``T`` (4, 4) to any of ``Ts`` (H, 4, 4), vectorised."""
+    """``T`` (4, 4) is one hypothesis with one of ``Ts`` (H, 4, 4): within 2 deg and 0.25 m (a fit's spread)."""
     dt = np.linalg.norm(Ts[:, :3, 3] - T[:3, 3], axis=1)
     c = (np.einsum("hij,ij->h", Ts[:, :3, :3], T[:3, :3]) - 1.0) / 2.0
     ang = np.arccos(np.clip(c, -1.0, 1.0))
     return bool(np.any((ang < np.deg2rad(2.0)) & (dt < 0.25)))
-
-
-def _near(T1: FloatArray, T2: FloatArray) -> bool:
-    """Two minimal-set transforms that are one hypothesis (2 deg, 0.25 m: a 3-point fit's own spread)."""
-    dR = np.linalg.norm(so3_log(T1[:3, :3] @ T2[:3, :3].T))
-    return bool(dR < np.deg2rad(2.0) and np.linalg.norm(T1[:3, 3] - T2[:3, 3]) < 0.25)
 
 
 def _close(T1: FloatArray, T2: FloatArray) -> bool:
@@ -1103,6 +1125,22 @@ def _match_pairs(
     return np.concatenate(out_a), np.concatenate(out_b)
 
 
+def _selective(
+    inv_a: FloatArray, var_a: FloatArray, inv_b: FloatArray, var_b: FloatArray, g2: float, budget: int
+) -> IntArray:
+    """The pairs of A to match (indices): all, or the most selective ones (fewest B pairs in their
+    window on the first invariant, counted with a sorted index) while the windows hold ``budget``
+    candidates in all (dense maps: short, imprecise pairs agree with everything and say little)."""
+    key = np.sort(inv_b[:, 0])
+    w = np.sqrt(g2 * (var_a[:, 0] + np.median(var_b[:, 0])))
+    cnt = np.searchsorted(key, inv_a[:, 0] + w, side="right") - np.searchsorted(key, inv_a[:, 0] - w, side="left")
+    if int(cnt.sum()) <= budget:
+        return np.arange(len(inv_a))
+    order = np.argsort(cnt, kind="stable")
+    n = int(np.searchsorted(np.cumsum(cnt[order]), budget, side="right"))
+    return np.sort(order[: max(n, 1)])
+
+
 class _TooMany(Exception):
     """More candidate pair matches than the budget (uninformative invariants)."""
 
@@ -1127,8 +1165,9 @@ def _retract_batch(T: FloatArray, x: FloatArray, mode: str) -> FloatArray:
 def _trimmed_batch(
     maps: _Maps, T: FloatArray, I: IntArray, Jb: IntArray, mask: NDArray[np.bool_], probability: float
 ) -> tuple[FloatArray, NDArray[np.bool_], FloatArray]:
-    """Batched :func:`_trimmed_state`: for H candidate sets of pairings (I, Jb, mask: (H, M)), the generalised
-    least-squares transform from ``T`` (H, 4, 4), the worst pairing dropped until the joint test passes.
+    """For H candidate sets of pairings (I, Jb, mask: (H, M)), the generalised least-squares transform
+    from ``T`` (H, 4, 4) (Gauss-Newton, batched), the pairing with the largest Mahalanobis residual
+    dropped until the joint test (``chi2(probability)`` on the residuals at the fit) passes.
 
     Returns the transforms (H, 4, 4), the kept pairings (H, M) and ``D^2`` (H,) (inf: below 3 pairings
     or unsolvable).
@@ -1153,7 +1192,7 @@ def _trimmed_batch(
             r = (maps.a.points[Ia] - q)[..., :d]
             C = (Ca[act] + np.einsum("hij,hmjk,hlk->hmil", R, Cb[act], R))[..., :d, :d]
             W = np.linalg.inv(C) * ma[..., None, None]
-            Jm = _jacobian(q.reshape(-1, 3), mode).reshape(len(act), M, d, p)
+            Jm = _jacobian((q - Ta[:, None, :3, 3]).reshape(-1, 3), mode).reshape(len(act), M, d, p)
             Lam0 = np.einsum("hmki,hmkl,hmlj->hij", Jm, W, Jm)
             Lam = Lam0 + 1e-9 * (np.trace(Lam0, axis1=1, axis2=2) / p)[:, None, None] * np.eye(p) + 1e-12 * np.eye(p)
             eta = np.einsum("hmki,hmkl,hml->hi", Jm, W, r)
@@ -1179,60 +1218,49 @@ def _trimmed_batch(
     return T, mask, d2
 
 
-def _trimmed_state(maps: _Maps, T: FloatArray, pairs: IntArray, probability: float) -> JointState | None:
-    """The jointly compatible state of ``pairs`` (no prior) fitted from ``T``: the pairing with the largest
-    Mahalanobis residual is dropped until the joint test passes (None below 3 pairings or if unsolvable)."""
-    P = np.asarray(pairs, dtype=np.int64)
-    for _ in range(len(P)):
-        if len(P) < 3:
-            return None
-        st = JointState.empty(T, maps.mode, None)
-        st.add(maps, P[:, 0], P[:, 1])
-        for _it in range(2):
-            if not st.solvable():
-                return None
-            st = st.relinearised(maps, None)
-        if not st.solvable():
-            return None
-        if st.d2() <= _gate(st.dof, probability):
-            return st
-        T, _ = st.estimate()
-        r, _J, C = maps.pair_terms(T, P[:, 0], P[:, 1])
-        m2 = np.einsum("ni,ni->n", r, np.linalg.solve(C, r[..., None])[..., 0])
-        P = np.delete(P, int(np.argmax(m2)), axis=0)
-    return None
-
-
-def _consistent_cliques(
-    maps: _Maps, i0: int, j0: int, si: IntArray, sj: IntArray, w: FloatArray, g2: float, starts: int
-) -> list[list[int]]:
-    """Greedy cliques of supporters (si, sj) of the seed (i0, j0) whose pair invariants agree (one-to-one):
-    one grown from each of the ``starts`` supporters with the most agreeing others. Indices into si."""
-    mode = maps.mode
-    m = len(si)
-    if m < 2:
-        return [list(range(m))]
-    ua, ub = np.triu_indices(m, 1)
-    ia, va = _pair_invariants(maps.a.points, maps.Ca, si[ua], si[ub], mode)
-    ib, vb = _pair_invariants(maps.b.points, maps.Cb, sj[ua], sj[ub], mode)
-    ok = np.all((ia - ib) ** 2 <= g2 * (va + vb), axis=1) & (si[ua] != si[ub]) & (sj[ua] != sj[ub])
-    A = np.zeros((m, m), dtype=bool)
-    A[ua[ok], ub[ok]] = True
-    A |= A.T
+def _greedy_cliques(A: NDArray[np.bool_], w: FloatArray, starts: int) -> list[list[int]]:
+    """Greedy cliques of the agreement graph ``A`` (m, m): one grown from each of the ``starts`` nodes
+    with the most neighbours (ties by the weights ``w``), always adding the node with the most
+    neighbours among those left. Distinct cliques, as lists of node indices."""
+    m = len(A)
+    if m == 0:
+        return []
     deg0 = A.sum(axis=1) + 1e-3 * w
     out: list[list[int]] = []
     for first in np.argsort(-deg0, kind="stable")[:starts].tolist():
         alive = A[first].copy()
         chosen = [int(first)]
         while np.any(alive):
-            deg = (A[alive][:, alive].sum(axis=1)).astype(float) + 1e-3 * w[alive]
-            k = int(np.flatnonzero(alive)[int(np.argmax(deg))])
+            idx = np.flatnonzero(alive)
+            deg = A[np.ix_(idx, idx)].sum(axis=1) + 1e-3 * w[idx]
+            k = int(idx[int(np.argmax(deg))])
             chosen.append(k)
             alive &= A[k]
             alive[k] = False
         if sorted(chosen) not in [sorted(c) for c in out]:
             out.append(chosen)
     return out
+
+
+def _fit_batch_masked(A: FloatArray, B: FloatArray, mask: NDArray[np.bool_], mode: str) -> FloatArray:
+    """:func:`_fit_batch` of padded point sets (H, M, 3) where ``mask`` (H, M) marks the real points."""
+    w = mask.astype(float)
+    n = np.maximum(w.sum(axis=1), 1.0)[:, None]
+    dP = 3 if mode == "6dof" else 2
+    ca, cb = (A * w[..., None]).sum(axis=1) / n, (B * w[..., None]).sum(axis=1) / n
+    X, Y = (A - ca[:, None]) * w[..., None], (B - cb[:, None]) * w[..., None]
+    Mx = np.einsum("hki,hkj->hij", X[..., :dP], Y[..., :dP])
+    U, _, Vt = np.linalg.svd(Mx)
+    sgn = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
+    D = np.tile(np.eye(dP), (len(A), 1, 1))
+    D[:, dP - 1, dP - 1] = sgn
+    R = U @ D @ Vt
+    T = np.tile(np.eye(4), (len(A), 1, 1))
+    T[:, :dP, :dP] = R
+    T[:, :dP, 3] = ca[:, :dP] - np.einsum("hij,hj->hi", R, cb[:, :dP])
+    if mode != "6dof":
+        T[:, 2, 3] = ca[:, 2] - cb[:, 2] if mode == "4dof" else 0.0
+    return T
 
 
 def _search_votes(
@@ -1242,15 +1270,20 @@ def _search_votes(
     results: list[JointState],
     explains: object,
 ) -> tuple[int, bool]:
-    """Seeds from pair-distance votes, grown into consistent cliques, fitted and extended.
+    """Seeds from pair-invariant votes, grown into consistent cliques, fitted with trimming, ranked, extended.
 
-    Every point's k nearest neighbours form ordered pairs in each map; a pair of A and a pair of B
-    whose invariants (distance; 4-DOF: horizontal distance and height difference) agree under both
-    points' covariances vote for the correspondence of their first points, weighted by how
-    unlikely that agreement is by chance (``-log`` of the pair's share of B points that it matches).
-    The best-voted correspondences are seeds; each seed's supporters that agree pairwise form a
-    clique (a rigid-invariant consensus), fitted and extended by joint compatibility.
-    Returns (seeds tried, stopped early).
+    Every point's ``vote_neighbours`` nearest neighbours form ordered pairs in each map; a pair of A
+    and a pair of B whose invariants (distance; 4-DOF: horizontal distance and height difference)
+    agree within 3 sigma of both points' covariances vote for the correspondence of their first
+    points, weighted by ``-log`` of the chance of that agreement (agreeing pairs per point of the
+    other map), minus what each point collects by chance. The best-voted correspondences are the
+    seeds (at most 3 per point). Each seed's supporters whose pair invariants agree among themselves
+    form greedy cliques (several starts); each clique's rigid fit collects the seed's supporters it
+    explains; all candidates are fitted at once by generalised least squares, dropping the worst
+    pairing until the joint test passes (:func:`_trimmed_batch`), ranked by how many points of the
+    whole map they explain (:func:`_preverify_m`: a shift along repeated structure explains fewer),
+    and the best are extended by joint compatibility (:func:`_extend`) until one explains the
+    overlap. Returns (seeds tried, stopped early).
     """
     mode = maps.mode
     d = _dim(mode)
@@ -1263,8 +1296,10 @@ def _search_votes(
     tb, inv_b, var_b = _vote_tuples(b.points, maps.Cb, mode, cfg.vote_neighbours, rmax, rmin)
     if len(ta) == 0 or len(tb) == 0:
         return 0, False
+    use = _selective(inv_a, var_a, inv_b, var_b, g2, cfg.vote_budget)
+    ta, inv_a, var_a = ta[use], inv_a[use], var_a[use]
     try:
-        ka, kb = _match_pairs(inv_a, var_a, inv_b, var_b, g2, cfg.vote_budget)
+        ka, kb = _match_pairs(inv_a, var_a, inv_b, var_b, g2, 4 * cfg.vote_budget)
     except _TooMany:
         return 0, False
     if len(ka) == 0:
@@ -1299,60 +1334,92 @@ def _search_votes(
         per_a[i0] += 1
         per_b[j0] += 1
         seeds.append(int(key))
-    # each seed's supporters that agree pairwise (a greedy clique), fitted with trimming
+    # each seed's supporters (the most informative ones), padded to (S, Ms)
     is_seed = np.zeros(a.n_points * nb, dtype=bool)
     is_seed[seeds] = True
     mine = np.flatnonzero(is_seed[seed_key])
     srt = mine[np.argsort(seed_key[mine], kind="stable")]
     seed_sorted = seed_key[srt]
     min_pts = 3
-    states: list[JointState] = []
-    kept: list[FloatArray] = []
-    cands: list[IntArray] = []
-    for key in seeds:
+    Ms = cfg.vote_supporters
+    S = len(seeds)
+    s0 = np.array([divmod(k, nb) for k in seeds], dtype=np.int64).reshape(-1, 2)
+    SI = np.zeros((S, Ms), dtype=np.int64)
+    SJ = np.zeros((S, Ms), dtype=np.int64)
+    SW = np.full((S, Ms), -np.inf)
+    for row, key in enumerate(seeds):
         lo, hi = np.searchsorted(seed_sorted, [key, key + 1])
         sel = srt[lo:hi]
         si, sj = np.divmod(sup_key[sel], nb)
-        i0, j0 = divmod(key, nb)
-        keep = (si != i0) & (sj != j0)
+        keep = (si != s0[row, 0]) & (sj != s0[row, 1])
         si, sj, ws = si[keep], sj[keep], wv[sel][keep]
-        top = np.argsort(-ws, kind="stable")[: cfg.vote_supporters]
-        if _DEBUG is not None:
-            _DEBUG.setdefault("sup", {})[(i0, j0)] = (si.copy(), sj.copy(), ws.copy(), top.copy())
-        si, sj, ws = si[top], sj[top], ws[top]
-        cliques = _consistent_cliques(maps, i0, j0, si, sj, ws, g2, cfg.vote_cliques)
-        cliques = [c for c in cliques if len(c) + 1 >= min_pts]
-        if not cliques:
-            continue
-        # each clique's rigid fit, grown by the seed's supporters it explains: one candidate per clique
-        lever = np.linalg.norm(b.points[sj] - b.points[j0], axis=1)
-        seen_sets: list[frozenset[tuple[int, int]]] = []
-        for c in cliques:
-            ii = np.concatenate([[i0], si[c]])
-            jj = np.concatenate([[j0], sj[c]])
-            Tc = _fit_batch(a.points[ii][None], b.points[jj][None], mode)[0]
-            q = b.points[sj] @ Tc[:3, :3].T + Tc[:3, 3]
-            r = (a.points[si] - q)[:, :d]
-            Cq = maps.Ca[si] + np.einsum("ij,njk,lk->nil", Tc[:3, :3], maps.Cb[sj], Tc[:3, :3])
-            Cq = 4.0 * Cq[:, :d, :d] + ((0.05 + 0.02 * lever) ** 2)[:, None, None] * np.eye(d)
-            inl = np.einsum("ni,ni->n", r, np.linalg.solve(Cq, r[..., None])[..., 0]) <= _gate(d, cfg.gate_probability)
-            # one-to-one: the clique first, then the other inliers
-            ua_: set[int] = {i0}
-            ub_: set[int] = {j0}
-            pq = [(i0, j0)]
-            rest = [k for k in np.flatnonzero(inl).tolist() if k not in set(c)]
-            for k in list(c) + rest:
-                if int(si[k]) in ua_ or int(sj[k]) in ub_:
-                    continue
-                ua_.add(int(si[k]))
-                ub_.add(int(sj[k]))
-                pq.append((int(si[k]), int(sj[k])))
-            fs = frozenset(pq)
-            if len(pq) < min_pts or fs in seen_sets:
+        top = np.argsort(-ws, kind="stable")[:Ms]
+        SI[row, : len(top)], SJ[row, : len(top)], SW[row, : len(top)] = si[top], sj[top], ws[top]
+    valid = np.isfinite(SW)
+    # the supporters that agree pairwise, all seeds at once: (S, Ms, Ms)
+    ua, ub = np.triu_indices(Ms, 1)
+    ia, va = _pair_invariants(a.points, maps.Ca, SI[:, ua].ravel(), SI[:, ub].ravel(), mode)
+    ib, vb = _pair_invariants(b.points, maps.Cb, SJ[:, ua].ravel(), SJ[:, ub].ravel(), mode)
+    agree = np.all((ia - ib) ** 2 <= g2 * (va + vb), axis=1).reshape(S, -1)
+    agree &= (SI[:, ua] != SI[:, ub]) & (SJ[:, ua] != SJ[:, ub]) & valid[:, ua] & valid[:, ub]
+    Agr = np.zeros((S, Ms, Ms), dtype=bool)
+    Agr[:, ua, ub] = agree
+    Agr |= np.swapaxes(Agr, 1, 2)
+    cl_rows: list[int] = []
+    cl_sets: list[list[int]] = []
+    for row in range(S):
+        m = int(valid[row].sum())
+        for c in _greedy_cliques(Agr[row, :m, :m], np.where(valid[row, :m], SW[row, :m], 0.0), cfg.vote_cliques):
+            if len(c) + 1 >= min_pts:
+                cl_rows.append(row)
+                cl_sets.append(c)
+    if not cl_sets:
+        return len(seeds), False
+    # each clique's rigid fit (with its seed), grown by the seed's supporters it explains
+    H = len(cl_sets)
+    Mc = max(len(c) for c in cl_sets) + 1
+    CI = np.zeros((H, Mc), dtype=np.int64)
+    CJ = np.zeros((H, Mc), dtype=np.int64)
+    CM = np.zeros((H, Mc), dtype=bool)
+    rows = np.asarray(cl_rows, dtype=np.int64)
+    for h, (row, c) in enumerate(zip(cl_rows, cl_sets, strict=True)):
+        CI[h, 0], CJ[h, 0] = s0[row]
+        CI[h, 1 : len(c) + 1], CJ[h, 1 : len(c) + 1] = SI[row, c], SJ[row, c]
+        CM[h, : len(c) + 1] = True
+    TC = _fit_batch_masked(a.points[CI], b.points[CJ], CM, mode)
+    Si, Sj = SI[rows], SJ[rows]
+    R_ = TC[:, :3, :3]
+    q = np.einsum("hij,hmj->hmi", R_, b.points[Sj]) + TC[:, None, :3, 3]
+    r = (a.points[Si] - q)[..., :d]
+    lever = np.linalg.norm(b.points[Sj] - b.points[s0[rows, 1]][:, None], axis=2)
+    Cq = maps.Ca[Si] + np.einsum("hij,hmjk,hlk->hmil", R_, maps.Cb[Sj], R_)
+    Cq = 4.0 * Cq[..., :d, :d] + ((0.05 + 0.02 * lever) ** 2)[..., None, None] * np.eye(d)
+    m2 = np.einsum("hmi,hmi->hm", r, np.linalg.solve(Cq, r[..., None])[..., 0])
+    inl = valid[rows] & (m2 <= _gate(d, cfg.gate_probability))
+    kept: list[FloatArray] = []
+    cands: list[IntArray] = []
+    seen_sets: set[frozenset[tuple[int, int]]] = set()
+    for h in range(H):
+        row, c = cl_rows[h], cl_sets[h]
+        # one-to-one: the seed and its clique first, then the other inliers
+        ua_: set[int] = {int(s0[row, 0])}
+        ub_: set[int] = {int(s0[row, 1])}
+        pq = [(int(s0[row, 0]), int(s0[row, 1]))]
+        cs = set(c)
+        for k in c + [k for k in np.flatnonzero(inl[h]).tolist() if k not in cs]:
+            x, y = int(SI[row, k]), int(SJ[row, k])
+            if x in ua_ or y in ub_:
                 continue
-            seen_sets.append(fs)
-            kept.append(Tc)
-            cands.append(np.asarray(pq, dtype=np.int64))
+            ua_.add(x)
+            ub_.add(y)
+            pq.append((x, y))
+        fs = frozenset(pq)
+        if len(pq) < min_pts or fs in seen_sets:
+            continue
+        seen_sets.add(fs)
+        kept.append(TC[h])
+        cands.append(np.asarray(pq, dtype=np.int64))
+    states: list[JointState] = []
     if not cands:
         return len(seeds), False
     # rank by the points of the whole map each explains (a shift along repeated structure explains fewer):
@@ -1364,8 +1431,6 @@ def _search_votes(
     for h, cnd in enumerate(cands):
         I[h, : len(cnd)], Jb[h, : len(cnd)], mask[h, : len(cnd)] = cnd[:, 0], cnd[:, 1], True
     Tt, mask, d2 = _trimmed_batch(maps, np.stack(kept), I, Jb, mask, cfg.gate_probability)
-    if _DEBUG is not None:
-        _DEBUG["cands"] = (cands, Tt, mask, d2)
     good_h = np.flatnonzero(np.isfinite(d2))
     if len(good_h) == 0:
         return len(seeds), False
@@ -1386,13 +1451,13 @@ def _search_votes(
         return len(seeds), False
     glob = _preverify_m(maps, np.stack([st.estimate()[0] for st in states]), cfg.gate_probability)
     ranked = sorted(range(len(states)), key=lambda k: (-glob[k], -states[k].n))
-    if _DEBUG is not None:
-        _DEBUG["seeds"] = [divmod(k, nb) for k in seeds]
-        _DEBUG["hyps"] = [(glob[k], states[k].n, states[k].pairs) for k in ranked]
     extended_T: list[FloatArray] = [r.estimate()[0] for r in results if r.solvable()]
     n_ext = 0
+    best_n = max((r.n for r in results), default=0)
     for k in ranked:
-        if n_ext >= cfg.vote_extend:
+        # the whole map's support bounds what extension can reach: past 0.7x the best so far, no
+        # hypothesis can win or be a rival (the ambiguity test counts rivals with >= 0.8x the pairings)
+        if n_ext >= cfg.vote_extend or glob[k] < 0.7 * best_n:
             break
         st = states[k]
         if any(_close(Th, st.estimate()[0]) for Th in extended_T):
@@ -1405,6 +1470,7 @@ def _search_votes(
         n_ext += 1
         st = _extend(maps, st, cfg, prior)
         results.append(st)
+        best_n = max(best_n, st.n)
         extended_T.append(st.estimate()[0])
         if explains(st):  # type: ignore[operator]
             return len(seeds), True

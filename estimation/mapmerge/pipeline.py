@@ -178,10 +178,13 @@ def _merge_joint(
     jm = associate(map_a, map_b, cfg, mode=mode, prior_T_a_b=prior, prior_cov_left=P)
     t1 = time.perf_counter()
     need = cfg.min_matches if cfg.min_matches is not None else (3 if planar else 4)
+    if prior is None:
+        need = max(need, cfg.min_matches_no_prior)
     if len(jm.matches) < need:
         raise DegenerateError(
             "the transform T_a_b",
-            f"too few common points in the overlapping view field ({len(jm.matches)} found, {need} needed)",
+            f"too few common points in the overlapping view field ({len(jm.matches)} found, {need} needed"
+            + (" without a prior)" if prior is None else ")"),
         )
     jt = joint_test(map_a, map_b, jm.matches, jm.T_a_b, cfg, mode=mode, prior_T_a_b=prior, prior_cov_left=P)
     if not jt.accepted:

@@ -201,3 +201,100 @@ def test_invariant_jacobians_match_finite_differences():
             vp, _ = J._invariants(P + d.reshape(4, 3), np.array([[0, 1, 2, 3]]), mode)
             num[:, k] = (vp[0] - v[0]) / 1e-7
         assert np.allclose(G[0], num, atol=1e-5)
+
+
+@pytest.mark.parametrize("mode", ["6dof", "4dof", "planar"])
+def test_pair_jacobian_matches_finite_differences_of_retract(mode):
+    """The linearisation of a pairing is the derivative of ``R b + t`` under :func:`retract` (numerically)."""
+    p = make_merge_scene(4, n_common=10).pair
+    maps = J._Maps.make(p.map_a, p.map_b, mode)
+    T = p.true_T_a_b.copy()
+    T[:3, 3] += [3.0, -2.0, 1.0]  # a large translation: the lever arm must not include it
+    i, j = p.true_matches[:4, 0], p.true_matches[:4, 1]
+    r0, Jm, _ = maps.pair_terms(T, i, j)
+    npar = Jm.shape[2]
+    for k in range(npar):
+        x = np.zeros(npar)
+        x[k] = 1e-6
+        r1, _, _ = maps.pair_terms(J.retract(T, x, mode), i, j)
+        # r = a - (R b + t): its derivative is minus the prediction's
+        assert np.allclose(-(r1 - r0) / 1e-6, Jm[:, :, k], atol=1e-4)
+
+
+def test_batched_trimmed_fit_equals_generalised_least_squares_and_drops_the_outliers():
+    p = make_merge_scene(9, n_common=20).pair
+    maps = J._Maps.make(p.map_a, p.map_b, "6dof")
+    M = p.true_matches[:12]
+    T_ref, _cov, c2 = J.gls_fit(maps, M, p.true_T_a_b)
+    # the same pairings plus three wrong ones (B points paired with far A points)
+    rng = np.random.default_rng(0)
+    wrong = np.column_stack([rng.choice(p.map_a.n_points, 3, replace=False), p.true_matches[12:15, 1]])
+    P = np.vstack([M, wrong])
+    T0 = J._fit_batch(p.map_a.points[M[:, 0]][None], p.map_b.points[M[:, 1]][None], "6dof")
+    T, mask, d2 = J._trimmed_batch(maps, T0, P[None, :, 0], P[None, :, 1], np.ones((1, len(P)), bool), 0.999)
+    assert mask[0].tolist() == [True] * 12 + [False] * 3
+    rot, tr = pose_error(T[0], T_ref)
+    # far below the estimate's own 1-sigma (about 0.02 deg / 5 mm here): the same optimum
+    assert np.rad2deg(rot) < 1e-4 and tr < 1e-5
+    # its D^2 is the residual chi-square at the fit, as the reference GLS reports it
+    assert d2[0] == pytest.approx(c2, rel=1e-4)
+
+
+def test_pair_matches_equal_brute_force_and_selection_keeps_the_most_selective():
+    rng = np.random.default_rng(3)
+    inv_a, inv_b = rng.uniform(0, 5, (300, 2)), rng.uniform(0, 5, (400, 2))
+    var_a, var_b = rng.uniform(1e-4, 0.02, (300, 2)), rng.uniform(1e-4, 0.02, (400, 2))
+    for m in (1, 2):
+        ka, kb = J._match_pairs(inv_a[:, :m], var_a[:, :m], inv_b[:, :m], var_b[:, :m], 9.0, 10**9)
+        ok = np.all(
+            (inv_a[:, None, :m] - inv_b[None, :, :m]) ** 2 <= 9.0 * (var_a[:, None, :m] + var_b[None, :, :m]), axis=2
+        )
+        assert sorted(zip(ka.tolist(), kb.tolist(), strict=True)) == sorted(map(tuple, np.argwhere(ok).tolist()))
+    use = J._selective(inv_a[:, :1], var_a[:, :1], inv_b[:, :1], var_b[:, :1], 9.0, 2000)
+    w = np.sqrt(9.0 * (var_a[:, 0] + np.median(var_b[:, 0])))
+    cnt = np.array([np.sum(np.abs(inv_b[:, 0] - a) <= wi) for a, wi in zip(inv_a[:, 0], w, strict=True)])
+    assert cnt[use].sum() <= 2000 and cnt[use].max() <= np.sort(cnt)[len(use)]
+
+
+def test_greedy_cliques_are_maximal_cliques():
+    rng = np.random.default_rng(5)
+    A = rng.uniform(size=(30, 30)) < 0.3
+    A = np.triu(A, 1)
+    A = A | A.T
+    for c in J._greedy_cliques(A, rng.uniform(size=30), 4):
+        assert all(A[u, v] for u in c for v in c if u != v)
+        others = [v for v in range(30) if v not in c]
+        assert not any(all(A[v, u] for u in c) for v in others)  # nothing can be added
+
+
+def test_masked_batch_fit_equals_umeyama_on_the_real_points():
+    from calgraph.estimation.geometry import umeyama
+
+    rng = np.random.default_rng(2)
+    A = rng.normal(size=(2, 7, 3))
+    B = rng.normal(size=(2, 7, 3))
+    mask = np.ones((2, 7), bool)
+    mask[1, 5:] = False
+    T = J._fit_batch_masked(A, B, mask, "6dof")
+    for h in range(2):
+        ref = umeyama(A[h][mask[h]], B[h][mask[h]]).T_a_b
+        assert np.allclose(T[h], ref, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_without_a_prior_the_first_scenes_merge_truly_and_never_wrongly():
+    """Seeds 0-9 of the generator (not chosen): every merge is the true matching; those with >= 10 common
+    points merge (9 of them; measured 9/9, 30/37 over the first 40 seeds)."""
+    ok = 0
+    target = 0
+    for seed in range(10):
+        sc = make_merge_scene(seed)
+        p = sc.pair
+        target += sc.n_common >= 10
+        try:
+            r = mm.merge_maps(p.map_a, p.map_b, mm.MatchConfig(gravity_aligned=p.gravity_aligned))
+        except DegenerateError:
+            continue
+        assert mm.is_true_matching(r.matches, p.true_matches), seed
+        ok += sc.n_common >= 10
+    assert target == 9 and ok >= 8
