@@ -36,9 +36,8 @@ def overlap_masks(
     of the point's covariance (long axis).
     """
     T = as_transform(T_a_b, field="T_a_b")
-    Ca, Cb = map_a.covariances(), map_b.covariances()
-    ma = _margins(map_a, Ca) if margin else 0.0
-    mb = _margins(map_b, Cb) if margin else 0.0
+    ma = _margins(map_a, map_a.covariances()) if margin else 0.0
+    mb = _margins(map_b, map_b.covariances()) if margin else 0.0
     Vb_in_a = np.einsum("ij,njk->nik", T, map_b.view_points)
     in_a = in_view_field(map_a.points, Vb_in_a, map_b.fov_deg, map_b.range_m, ma).any(axis=1)
     in_b = in_view_field(_apply(T, map_b.points), map_a.view_points, map_a.fov_deg, map_a.range_m, mb).any(axis=1)
