@@ -345,11 +345,29 @@ def _subset(data: HandEyeData, idx: np.ndarray) -> HandEyeData:
     )
 
 
+#: cross-validation filters (set from the command line): sessions, and substrings of method names
+CV_FILTER: dict[str, list[str] | None] = {"sessions": None, "methods": None}
+
+
+def _cv_sessions() -> list[str]:
+    from calgraph import datasets
+
+    want = CV_FILTER["sessions"] or ["st_handeye_calib_a", "ethz_real"]
+    return [n for n in ("st_handeye_calib_a", "ethz_real") if n in want and datasets.info(n).available]
+
+
 def cv_estimators(pixels: bool) -> dict[str, Callable[[HandEyeData], tuple[np.ndarray, Any, Any]]]:
     """The methods of the cross-validation: name -> function(training session) -> (X, K, dist).
 
-    ``K`` / ``dist`` are the method's own intrinsics (refined ones) or None (the session's).
+    ``K`` / ``dist`` are the method's own intrinsics (refined ones) or None (the session's). With
+    ``CV_FILTER["methods"]`` only the methods whose name contains one of its strings.
     """
+    ests = _cv_estimators(pixels)
+    keep = CV_FILTER["methods"]
+    return ests if not keep else {k: f for k, f in ests.items() if any(w in k for w in keep)}
+
+
+def _cv_estimators(pixels: bool) -> dict[str, Callable[[HandEyeData], tuple[np.ndarray, Any, Any]]]:
     quiet = {"covariance": False, "check_observability": False}
     ests: dict[str, Callable[[HandEyeData], tuple[np.ndarray, Any, Any]]] = {}
     if pixels:
@@ -360,6 +378,11 @@ def cv_estimators(pixels: bool) -> dict[str, Callable[[HandEyeData], tuple[np.nd
         )
         ests["ours graph (reprojection, EIV, estimated noise)"] = lambda d: (
             calibrate(d, residual="reprojection", estimate_noise="sources", **quiet).X,
+            None,
+            None,
+        )
+        ests["ours graph (reprojection, EIV, estimated per-axis hand noise)"] = lambda d: (
+            calibrate(d, residual="reprojection", estimate_noise="hand_axes", **quiet).X,
             None,
             None,
         )
@@ -397,7 +420,7 @@ def cross_validation_table() -> str:
     from calgraph import datasets
     from calgraph.estimation.handeye import reprojection_rms, target_spread
 
-    names = [n for n in ("st_handeye_calib_a", "ethz_real") if datasets.info(n).available]
+    names = _cv_sessions()
     if not names:
         return "_No real hand/eye session is available here: cross-validation not measured._"
     lines = [
@@ -507,7 +530,7 @@ def loo_table(per_fold_csv: str | None = "benchmarks/out/handeye_loo.csv") -> st
 
     from calgraph import datasets
 
-    names = [n for n in ("st_handeye_calib_a", "ethz_real") if datasets.info(n).available]
+    names = _cv_sessions()
     if not names:
         return "_No real hand/eye session is available here: cross-validation not measured._"
     out: list[str] = []
@@ -738,11 +761,23 @@ def main() -> None:
         default=None,
         help="only one pose cell, 'STATIONS,LEVEL_INDEX' (e.g. 20,2), with the same seeds as the full run",
     )
+    ap.add_argument(
+        "--cv-sessions", default=None, help="with --cross-validate: comma-separated sessions (default both)"
+    )
+    ap.add_argument(
+        "--cv-methods",
+        default=None,
+        help="with --cross-validate: comma-separated substrings of the method names to run (default all)",
+    )
     ap.add_argument("--executor", choices=batch.EXECUTORS, default="inprocess", help="where the trials run")
     ap.add_argument("--workers", type=int, default=1, help="local workers (processes or Dask)")
     ap.add_argument("--scheduler", default=None, help="existing Dask cluster tcp://HOST:PORT (with --executor dask)")
     args = ap.parse_args()
     BATCH.update(executor=args.executor, workers=args.workers, scheduler=args.scheduler)
+    CV_FILTER.update(
+        sessions=args.cv_sessions.split(",") if args.cv_sessions else None,
+        methods=args.cv_methods.split(",") if args.cv_methods else None,
+    )
     if args.cell:
         from tqdm import tqdm
 

@@ -80,7 +80,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="auto",
         choices=SIGMA_GROUPS,
         help="with --estimate-sigmas: rot_trans (one rotation and one translation factor), sources (hand "
-        "rotation, hand translation, pixels/points: not for poses) or auto (rot_trans for poses, else sources)",
+        "rotation, hand translation, pixels/points), hand_axes (per hand-frame axis of the hand error, and "
+        "pixels/points) or auto (rot_trans for poses, else sources); sources and hand_axes not for poses",
     )
     p.add_argument("--init", default="axyb", choices=sorted(LINEAR_METHODS), help="closed form for the start")
     p.add_argument(

@@ -469,8 +469,9 @@ def calibrate(
         from the session by variance component estimation
         (:func:`calgraph.estimation.handeye.sigmas.estimate_sigmas`, on the errors-in-variables
         model with the given intrinsics and no kernel), then solve with the estimated sigmas and
-        the options given here; the result's ``sigmas`` and ``noise_estimate`` hold them. Graph
-        only (a closed form does not weight its measurements).
+        the options given here; the result's ``sigmas`` and ``noise_estimate`` hold them
+        (``"hand_axes"``: per-axis hand sigmas, used as diagonal ``hand_covariances``, so not
+        together with them). Graph only (a closed form does not weight its measurements).
 
     Raises
     ------
@@ -507,8 +508,13 @@ def calibrate(
                 "estimating the noise weights the graph's factors; a closed form uses no weights",
                 field="--estimate-sigmas",
             )
+        if hand_covariances is not None:
+            raise InputError(
+                "estimating the noise replaces the given hand covariances; pass one of them", field="hand_covariances"
+            )
         noise_estimate = estimate_sigmas(data, residual, groups=estimate_noise)
         data = replace(data, sigmas=noise_estimate.sigmas)
+        hand_covariances = noise_estimate.hand_covariances(data.n_stations)
     check_handeye_data(data, need=residual)
     X0, Y0 = initial_guess(data, residual, init if method == "graph" else method, check=False)
     obs = analyse_observability(data, X0, Y0, residual) if check_observability else None

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import twist_from_transform
@@ -24,8 +25,12 @@ __all__ = ["SIGMA_GROUPS", "SigmaEstimate", "estimate_sigmas"]
 #: rotation row, every translation row; the hand:camera ratio kept; for points / pixels one common
 #: factor); ``"sources"`` one factor per noise source (hand rotation, hand translation, the points
 #: or pixels; not for the pose residual); ``"auto"``: ``"rot_trans"`` for the pose residual,
-#: ``"sources"`` for points and pixels.
-SIGMA_GROUPS = ("auto", "rot_trans", "sources")
+#: ``"sources"`` for points and pixels; ``"hand_axes"`` (points / pixels) one factor per hand-frame
+#: axis of the hand pose error (rotation about x, y, z; translation along x, y, z) and one for the
+#: points or pixels: per-axis hand sigmas, used as diagonal hand covariances.
+SIGMA_GROUPS = ("auto", "rot_trans", "sources", "hand_axes")
+
+_AXES = ("hand_rx", "hand_ry", "hand_rz", "hand_tx", "hand_ty", "hand_tz")
 
 
 @dataclass
@@ -42,6 +47,13 @@ class SigmaEstimate:
     converged: bool
     groups: str = "rot_trans"
     redundancy: dict[str, float] = field(default_factory=dict)
+    hand_axes: NDArray[np.float64] | None = None
+
+    def hand_covariances(self, n: int) -> NDArray[np.float64] | None:
+        """(n, 6, 6) diagonal hand covariances of the per-axis sigmas (``"hand_axes"``), else None."""
+        if self.hand_axes is None:
+            return None
+        return np.tile(np.diag(self.hand_axes**2), (n, 1, 1))
 
 
 def _groups(residual: str, groups: str) -> str:
@@ -49,7 +61,7 @@ def _groups(residual: str, groups: str) -> str:
         raise InputError(f"unknown sigma groups {groups!r}; expected one of {SIGMA_GROUPS}", field="--sigma-groups")
     if groups == "auto":
         return "rot_trans" if residual == "pose" else "sources"
-    if groups == "sources" and residual == "pose":
+    if groups in ("sources", "hand_axes") and residual == "pose":
         raise InputError(
             "the hand and camera noise of pose measurements cannot be told apart from one session "
             "(isotropic translation noise of the hand and of the camera differ only by the fixed rotation "
@@ -81,6 +93,9 @@ def _row_groups(data: HandEyeData, residual: str, groups: str) -> tuple[dict[str
         if groups == "rot_trans":
             add("rot" if residual == "pose" else "all", row, row + 3)
             add("trans" if residual == "pose" else "all", row + 3, row + 6)
+        elif groups == "hand_axes":
+            for a, g in enumerate(_AXES):
+                add(g, row + a, row + a + 1)
         else:
             add("hand_rot", row, row + 3)
             add("hand_trans", row + 3, row + 6)
@@ -138,7 +153,11 @@ def estimate_sigmas(
     rotation of X; on simulated sessions the four-group iteration does not converge), so
     ``"sources"`` is refused there and ``"auto"`` is ``"rot_trans"``; with points or pixels the
     corners and the hand priors are separate measurements (thousands of pixel rows against 6 per
-    station) and ``"auto"`` is ``"sources"``.
+    station) and ``"auto"`` is ``"sources"``. ``"hand_axes"`` (points or pixels): seven factors,
+    the points or pixels and each hand-frame axis of the hand pose error (rotation about x, y, z,
+    translation along x, y, z; a robot's error is seldom isotropic); the per-axis sigmas are in
+    ``hand_axes`` (rad, rad, rad, m, m, m) and weight the hand priors as diagonal covariances
+    (:meth:`SigmaEstimate.hand_covariances`, the ``hand_covariances`` of :func:`calibrate`).
 
     A common factor only rescales the reported covariance; the ratios between the groups move the
     estimate. Use ``calibrate(replace(data, sigmas=est.sigmas))`` or
@@ -161,12 +180,17 @@ def estimate_sigmas(
     H_meas = np.asarray(data.T_base_hand, dtype=float)
     converged = False
     idx, _ = _row_groups(data, residual, grouping)
+    n = data.n_stations
+    axes = _hand_sigmas(data) if grouping == "hand_axes" else None
     for _ in range(iterations):
         d = replace(data, sigmas=sig)
-        res = calibrate(d, residual=residual, covariance=False, check_observability=False)
+        covs = None if axes is None else np.tile(np.diag(axes**2), (n, 1, 1))
+        res = calibrate(d, residual=residual, covariance=False, check_observability=False, hand_covariances=covs)
         assert res.T_base_hand is not None
-        r, J = stacked_jacobian(replace(d, T_base_hand=res.T_base_hand), res.X, res.Y, residual, with_hands=True)
-        hs = _hand_sigmas(d)
+        r, J = stacked_jacobian(
+            replace(d, T_base_hand=res.T_base_hand), res.X, res.Y, residual, with_hands=True, hand_covariances=covs
+        )
+        hs = _hand_sigmas(d) if axes is None else axes
         # stacked_jacobian's prior rows carry zero residual (hands at their measurement): fill them
         row = 0
         for i, st in enumerate(_stations(d, residual)):
@@ -184,7 +208,16 @@ def estimate_sigmas(
             factors[g] = float(np.sum(r[rows] ** 2) / red)
         history.append(factors)
         sig = _rescale(sig, residual, factors)
+        if axes is not None:  # per-axis hand sigmas; the isotropic ones report their RMS
+            axes = axes * np.sqrt(np.array([factors[g] for g in _AXES]))
+            sig = replace(
+                sig,
+                hand_rot_rad=float(np.sqrt(np.mean(axes[:3] ** 2))),
+                hand_trans_m=float(np.sqrt(np.mean(axes[3:] ** 2))),
+            )
         if max(abs(v - 1.0) for v in factors.values()) < tol:
             converged = True
             break
-    return SigmaEstimate(sigmas=sig, history=history, converged=converged, groups=grouping, redundancy=redundancy)
+    return SigmaEstimate(
+        sigmas=sig, history=history, converged=converged, groups=grouping, redundancy=redundancy, hand_axes=axes
+    )

@@ -133,7 +133,7 @@ def handeye(
     poses), ``refine_intrinsics`` (reprojection residual: the camera intrinsics and distortion become
     variables with a prior at the camera info; the result's ``intrinsics``), ``estimate_sigmas``
     (the noise levels from the session by variance components first, grouped by ``sigma_groups``:
-    auto, rot_trans or sources, see :func:`calgraph.estimation.handeye.sigmas.estimate_sigmas`),
+    auto, rot_trans, sources or hand_axes, see :func:`calgraph.estimation.handeye.sigmas.estimate_sigmas`),
     ``init`` (closed form for the start),
     ``cross_check`` (re-solve with CasADi). X and Y are 4x4 (metres); sigmas in degrees and metres.
     """
@@ -214,6 +214,9 @@ def handeye(
             "point_m": s.point_m,
             "pixel_px": s.pixel_px,
             "redundancy": est.redundancy,
+            # hand_axes: per hand-frame axis sigmas of the hand pose error (rotation deg, translation m)
+            "hand_axes_rot_deg": None if est.hand_axes is None else np.degrees(est.hand_axes[:3]).tolist(),
+            "hand_axes_trans_m": None if est.hand_axes is None else est.hand_axes[3:].tolist(),
             "iterations": len(est.history),
             "converged": est.converged,
         }

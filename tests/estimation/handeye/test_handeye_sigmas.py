@@ -108,3 +108,50 @@ def test_noise_grouping_errors() -> None:
         calibrate(data, estimate_noise="bogus")
     with pytest.raises(InputError, match="closed form"):
         calibrate(data, method="park", estimate_noise="auto")
+
+
+@pytest.mark.slow
+def test_hand_axes_recover_anisotropic_hand_noise_and_the_x_accuracy() -> None:
+    # hand pose errors with per-axis sigmas (hand frame) far from isotropic: 0.1 / 0.5 / 0.3 deg,
+    # 1 / 5 / 2 mm; each estimated axis sigma within 3 of its standard errors sqrt(1 / (2 r_g)),
+    # and the X error (RMS over the seeds) within 20 % of the solve with the true covariances,
+    # and lower than with isotropic per-source sigmas ("sources")
+    from calgraph.estimation.geometry.lie import transform_from_twist
+
+    axes = np.array([np.deg2rad(0.1), np.deg2rad(0.5), np.deg2rad(0.3), 1e-3, 5e-3, 2e-3])
+    n = 12
+    err: dict[str, list[tuple[float, float]]] = {"hand_axes": [], "true": [], "sources": []}
+    for seed in range(4):
+        d = make_random_session(n, sigmas=HandEyeSigmas(0, 0, 0, 0, 0, 0.3), seed=seed, measurement="pixels")
+        assert d.truth is not None
+        rng = np.random.default_rng(100 + seed)
+        H = np.stack([h @ transform_from_twist(rng.normal(size=6) * axes) for h in d.truth.T_base_hand])
+        d = replace(d, T_base_hand=H, sigmas=HandEyeSigmas())
+        res = calibrate(d, residual="reprojection", estimate_noise="hand_axes", covariance=False)
+        est = res.noise_estimate
+        assert est is not None and est.converged and est.hand_axes is not None
+        for a, g in enumerate(("hand_rx", "hand_ry", "hand_rz", "hand_tx", "hand_ty", "hand_tz")):
+            se = np.sqrt(1.0 / (2.0 * est.redundancy[g]))
+            assert abs(np.log(est.hand_axes[a] / axes[a])) < 3 * se, (seed, g, est.hand_axes[a] / axes[a])
+        assert abs(np.log(res.sigmas.pixel_px / 0.3)) < 3 * np.sqrt(1.0 / (2.0 * est.redundancy["pixel"]))
+        ref = calibrate(
+            replace(d, sigmas=replace(d.sigmas, pixel_px=0.3)),
+            residual="reprojection",
+            hand_covariances=np.tile(np.diag(axes**2), (n, 1, 1)),
+            covariance=False,
+        )
+        iso = calibrate(d, residual="reprojection", estimate_noise="sources", covariance=False)
+        for k, r in (("hand_axes", res), ("true", ref), ("sources", iso)):
+            err[k].append(pose_error(r.X, d.truth.X))
+    rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in err.items()}
+    assert np.all(rms["hand_axes"] < 1.2 * rms["true"]), (rms["hand_axes"], rms["true"])
+    assert np.all(rms["hand_axes"] < rms["sources"]), (rms["hand_axes"], rms["sources"])
+
+
+def test_hand_axes_and_given_hand_covariances_conflict() -> None:
+    data = _pixel_session(9, n=6)
+    covs = np.tile(np.eye(6) * 1e-6, (6, 1, 1))
+    with pytest.raises(InputError, match="replaces the given hand covariances"):
+        calibrate(data, residual="reprojection", estimate_noise="hand_axes", hand_covariances=covs)
+    with pytest.raises(InputError, match="cannot be told apart"):
+        estimate_sigmas(make_session(5, 12), "pose", groups="hand_axes")
