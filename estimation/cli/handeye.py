@@ -16,7 +16,14 @@ FORMATS_DOC = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from calgraph.estimation.handeye import LINEAR_METHODS, METHODS, RESIDUALS, ROBUST_KERNELS, SETUPS, SIGMA_GROUPS
+    from calgraph.estimation.handeye.data import SETUPS
+    from calgraph.estimation.handeye.options import (
+        LINEAR_METHOD_NAMES,
+        METHODS,
+        RESIDUALS,
+        ROBUST_KERNELS,
+        SIGMA_GROUPS,
+    )
 
     src = p.add_mutually_exclusive_group()
     src.add_argument(
@@ -83,7 +90,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "rotation, hand translation, pixels/points), hand_axes (per hand-frame axis of the hand error, and "
         "pixels/points) or auto (rot_trans for poses, else sources); sources and hand_axes not for poses",
     )
-    p.add_argument("--init", default="axyb", choices=sorted(LINEAR_METHODS), help="closed form for the start")
+    p.add_argument("--init", default="axyb", choices=sorted(LINEAR_METHOD_NAMES), help="closed form for the start")
     p.add_argument(
         "--cross-check", action="store_true", help="re-solve the same cost with CasADi and print the difference"
     )

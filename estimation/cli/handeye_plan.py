@@ -14,8 +14,8 @@ FORMATS_DOC = "input and output formats: docs/formats.md#handeye-station-plan (s
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from calgraph.estimation.handeye import RESIDUALS, SETUPS
-    from calgraph.estimation.handeye.planning import CRITERIA, ROBOT_NAMES
+    from calgraph.estimation.handeye.data import SETUPS
+    from calgraph.estimation.handeye.options import CRITERIA, RESIDUALS, ROBOT_NAMES
 
     p.add_argument(
         "--input",

@@ -12,8 +12,7 @@ FORMATS_DOC = "input format: docs/formats.md#map-integration-json"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from calgraph.estimation.jobs.mapmerge import ROBUST
-    from calgraph.estimation.mapmerge import EVALUATIONS, FINALS, SEARCHES, THRESHOLDS
+    from calgraph.estimation.mapmerge.config import EVALUATIONS, FINALS, ROBUST_KERNELS, SEARCHES, THRESHOLDS
 
     src = p.add_mutually_exclusive_group()
     src.add_argument("--input", metavar="FILE.json", help='two maps: {"maps": [A, B], "prior_T_a_b"?: 4x4}')
@@ -40,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="final matching: chi-square gate on the covariances (default) or the threshold itself",
     )
     p.add_argument("--no-prior", action="store_true", help="ignore the rough prior T_a_b even if the input has one")
-    p.add_argument("--robust", choices=ROBUST, default="huber", help="robust kernel")
+    p.add_argument("--robust", choices=ROBUST_KERNELS, default="huber", help="robust kernel")
     p.add_argument("--sweep", action="store_true", help="sweep eps0 and report the freedom of threshold")
     p.add_argument("--cross-check", action="store_true", help="re-solve the factor graph's objective with CasADi")
     p.add_argument("--scene-seed", type=int, default=None, help="seed of a synthetic dataset (default: --seed)")

@@ -37,6 +37,7 @@ from calgraph.estimation.geometry import (
     transform_from_rt,
 )
 from calgraph.estimation.handeye.data import SETUPS, HandEyeData
+from calgraph.estimation.handeye.options import LINEAR_METHOD_NAMES
 
 __all__ = [
     "LINEAR_METHODS",
@@ -401,6 +402,7 @@ LINEAR_METHODS: dict[str, Callable[[FloatArray, FloatArray], tuple[FloatArray, F
     "daniilidis": daniilidis,
     "axyb": kronecker_axyb,
 }
+assert tuple(LINEAR_METHODS) == LINEAR_METHOD_NAMES  # the light vocabulary of --help (handeye/options.py)
 
 
 def solve_linear(data: HandEyeData, method: str = "axyb", *, check: bool = True) -> tuple[FloatArray, FloatArray]:

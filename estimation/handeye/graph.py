@@ -19,10 +19,11 @@ from numpy.typing import NDArray
 from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import distortion5, invert_transform, twist_from_transform
 from calgraph.estimation.geometry.lie import invert_transform_batch, se3_log_batch
-from calgraph.estimation.handeye.closed_form import LINEAR_METHODS, check_handeye_data, solve_linear
+from calgraph.estimation.handeye.closed_form import check_handeye_data, solve_linear
 from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
 from calgraph.estimation.handeye.intrinsics import check_sigmas, intrinsics_from_vector, intrinsics_vector
 from calgraph.estimation.handeye.observability import Observability, analyse_observability
+from calgraph.estimation.handeye.options import METHODS, ROBUST_KERNELS, SOLVERS
 from calgraph.estimation.handeye.outliers import OutlierStation, find_outlier_stations, station_dofs
 from calgraph.estimation.handeye.pose_lm import solve_pose_graph
 from calgraph.estimation.handeye.residuals import (
@@ -61,9 +62,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-ROBUST_KERNELS = ("huber", "cauchy")
-SOLVERS = ("auto", "gtsam", "schur")
-METHODS = ("graph", *LINEAR_METHODS)
 
 X_KEY = gtsam.symbol("x", 0)
 Y_KEY = gtsam.symbol("y", 0)

@@ -48,6 +48,7 @@ from calgraph.estimation.geometry import (
     transform_from_rt,
 )
 from calgraph.estimation.handeye.data import SETUPS, HandEyeData, HandEyeSigmas
+from calgraph.estimation.handeye.options import CRITERIA, ROBOT_NAMES
 
 __all__ = [
     "CRITERIA",
@@ -73,9 +74,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-CRITERIA = ("D", "E")
-#: arms of example-robot-data offered by name (``--robot NAME``); any other URDF through ``--urdf``
-ROBOT_NAMES = ("ur5", "ur5_limited", "ur10", "panda")
 
 _DEG = np.degrees(1.0)
 

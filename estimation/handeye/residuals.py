@@ -48,6 +48,7 @@ from calgraph.estimation.geometry import (
 )
 from calgraph.estimation.geometry.camera import intrinsics_jacobian
 from calgraph.estimation.handeye.data import HandEyeData
+from calgraph.estimation.handeye.options import RESIDUALS
 
 __all__ = [
     "RESIDUALS",
@@ -58,8 +59,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-RESIDUALS = ("pose", "position", "reprojection")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from calgraph.estimation.handeye.closed_form import check_handeye_data
 from calgraph.estimation.handeye.data import HandEyeData, HandEyeSigmas
 from calgraph.estimation.handeye.graph import calibrate
 from calgraph.estimation.handeye.observability import stacked_jacobian
+from calgraph.estimation.handeye.options import SIGMA_GROUPS
 from calgraph.estimation.handeye.residuals import _hand_sigmas, _inv, _station_sigmas, _stations
 
 __all__ = ["SIGMA_GROUPS", "SigmaEstimate", "estimate_sigmas"]
@@ -28,7 +29,6 @@ __all__ = ["SIGMA_GROUPS", "SigmaEstimate", "estimate_sigmas"]
 #: ``"sources"`` for points and pixels; ``"hand_axes"`` (points / pixels) one factor per hand-frame
 #: axis of the hand pose error (rotation about x, y, z; translation along x, y, z) and one for the
 #: points or pixels: per-axis hand sigmas, used as diagonal hand covariances.
-SIGMA_GROUPS = ("auto", "rot_trans", "sources", "hand_axes")
 
 _AXES = ("hand_rx", "hand_ry", "hand_rz", "hand_tx", "hand_ty", "hand_tz")
 

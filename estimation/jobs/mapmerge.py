@@ -14,6 +14,7 @@ from calgraph.estimation.jobs.context import LogFn, ProgressFn, RunContext
 from calgraph.estimation.mapmerge import (
     EVALUATIONS,
     FINALS,
+    ROBUST_KERNELS,
     SEARCHES,
     THRESHOLDS,
     MapPair,
@@ -29,7 +30,7 @@ from calgraph.estimation.state.store import SharedState
 __all__ = ["mapmerge", "format_human", "ROBUST"]
 
 #: choices of --robust
-ROBUST = ("huber", "cauchy", "none")
+ROBUST = ROBUST_KERNELS
 
 
 def _load(input: str | None, dataset: str, seed: int, scene_seed: int | None) -> MapPair:

@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from calgraph.estimation.errors import InputError
 
-__all__ = ["ASSOCIATIONS", "EVALUATIONS", "THRESHOLDS", "SEARCHES", "FINALS", "MatchConfig"]
+__all__ = ["ASSOCIATIONS", "EVALUATIONS", "THRESHOLDS", "SEARCHES", "FINALS", "ROBUST_KERNELS", "MatchConfig"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -18,6 +18,8 @@ THRESHOLDS = ("fixed", "variable")
 SEARCHES = ("overlap", "all")
 FINALS = ("gate", "threshold")
 ASSOCIATIONS = ("joint", "paper")
+#: robust kernels of the transform's factor graph (:func:`calgraph.estimation.mapmerge.graph.estimate_transform`)
+ROBUST_KERNELS = ("huber", "cauchy", "none")
 
 
 @dataclass(frozen=True)

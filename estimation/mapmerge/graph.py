@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike
 
 from calgraph.estimation.errors import DegenerateError, InputError
 from calgraph.estimation.geometry import as_transform, transform_from_rt
-from calgraph.estimation.mapmerge.config import FloatArray, IntArray
+from calgraph.estimation.mapmerge.config import ROBUST_KERNELS, FloatArray, IntArray
 from calgraph.estimation.mapmerge.localmap import LocalMap
 from calgraph.estimation.mapmerge.overlap import _lambda_max
 from calgraph.estimation.robust import robust_noise
@@ -21,7 +21,6 @@ from calgraph.estimation.solve import SolveResult, optimize
 __all__ = ["ROBUST_KERNELS", "TransformEstimate", "estimate_transform"]
 
 #: the kernels of :mod:`calgraph.estimation.robust` this estimator accepts ("none": plain least squares)
-ROBUST_KERNELS = ("huber", "cauchy", "none")
 
 
 @dataclass(frozen=True)

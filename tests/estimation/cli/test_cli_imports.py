@@ -72,3 +72,39 @@ def test_top_level_help_imports_no_heavy_module():
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+SUBCOMMANDS = (
+    "posegraph",
+    "handeye",
+    "handeye-plan",
+    "plan",
+    "mapmerge",
+    "cluster",
+    "range",
+    "batch",
+    "batch-summary",
+    "demo",
+    "datasets",
+)
+
+
+def test_no_subcommand_help_imports_a_solver_or_the_recorder():
+    code = (
+        "import sys, contextlib, io\n"
+        "from calgraph.estimation.cli import main\n"
+        "out = {}\n"
+        f"for name in {SUBCOMMANDS!r}:\n"
+        "    with contextlib.redirect_stdout(io.StringIO()):\n"
+        "        try:\n"
+        "            main([name, '--help'])\n"
+        "        except SystemExit:\n"
+        "            pass\n"
+        "    out[name] = sorted(m for m in sys.modules if m in ('gtsam', 'casadi', 'rerun', 'cv2', 'numba', 'scipy'))\n"
+        "print(out)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    seen = eval(out.stdout)  # noqa: S307  (our own print of a dict of lists of names)
+    assert set(seen) == set(SUBCOMMANDS)
+    assert all(mods == [] for mods in seen.values()), seen
