@@ -9,6 +9,8 @@ from calgraph.estimation.cli import JobContext, call_job
 
 HELP = "end-to-end demo: hand/eye, range from flow, clustering, map merge, pose graph, planning (seeded, synthetic)"
 FORMATS_DOC = "output: docs/formats.md#json-outputs (the stages of --json)"
+#: every output (recording, --plot) is written and checked before the job returns: end without the teardown
+QUICK_EXIT = True
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
