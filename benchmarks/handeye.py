@@ -328,23 +328,6 @@ def speed_table(cells: dict[tuple[float, float, float], dict[str, Any]], levels:
     return "\n".join(lines)
 
 
-def _subset(data: HandEyeData, idx: np.ndarray) -> HandEyeData:
-    """The stations ``idx`` of a session as a session of their own."""
-
-    def pick(a: Any) -> Any:
-        return None if a is None else np.asarray(a)[idx]
-
-    return replace(
-        data,
-        T_base_hand=np.asarray(data.T_base_hand)[idx],
-        T_cam_target=pick(data.T_cam_target),
-        observed_points=pick(data.observed_points),
-        pixels=pick(data.pixels),
-        joints=pick(data.joints),
-        truth=None,
-    )
-
-
 #: cross-validation filters (set from the command line): sessions, and substrings of method names
 CV_FILTER: dict[str, list[str] | None] = {"sessions": None, "methods": None}
 
@@ -438,7 +421,7 @@ def cross_validation_table() -> str:
         ests = cv_estimators(pixels)
         scores: dict[str, list[tuple[float, float, float]]] = {k: [] for k in ests}
         for train, test in folds:
-            dtr, dte = _subset(data, train), _subset(data, test)
+            dtr, dte = data.stations(train), data.stations(test)
             for k, f in ests.items():
                 try:
                     X, K, dist = f(dtr)
@@ -492,8 +475,8 @@ def _loo_scores(
     """
     from calgraph.estimation.handeye import mean_pose, predicted_Y, reprojection_residual, reprojection_rms
 
-    train = _subset(data, np.array([i for i in range(data.n_stations) if i != k]))
-    test = _subset(data, np.array([k]))
+    train = data.stations(np.array([i for i in range(data.n_stations) if i != k]))
+    test = data.stations(np.array([k]))
     X, K, dist = f(train)
     rot, trans = pose_error(predicted_Y(test, X)[0], mean_pose(predicted_Y(train, X)))
     rms = float("nan")

@@ -18,7 +18,8 @@ known target points (reprojection). Unseen points are NaN.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,3 +101,20 @@ class HandEyeData:
     @property
     def n_stations(self) -> int:
         return int(self.T_base_hand.shape[0])
+
+    def stations(self, idx: Any) -> HandEyeData:
+        """The stations ``idx`` (an index array or a slice) as a session of their own, without ``truth``
+        (its per-station fields are not cut)."""
+
+        def cut(a: Any) -> Any:
+            return None if a is None else np.asarray(a)[idx]
+
+        return replace(
+            self,
+            T_base_hand=np.asarray(self.T_base_hand)[idx],
+            T_cam_target=cut(self.T_cam_target),
+            observed_points=cut(self.observed_points),
+            pixels=cut(self.pixels),
+            joints=cut(self.joints),
+            truth=None,
+        )

@@ -411,23 +411,6 @@ def _schur_hand(J: FloatArray) -> FloatArray:
     return A - B @ np.linalg.solve(D, B.T)
 
 
-def _one_station(data: HandEyeData, i: int) -> HandEyeData:
-    sl = slice(i, i + 1)
-
-    def cut(a: Any) -> Any:
-        return None if a is None else np.asarray(a)[sl]
-
-    return replace(
-        data,
-        T_base_hand=np.asarray(data.T_base_hand)[sl],
-        T_cam_target=cut(data.T_cam_target),
-        observed_points=cut(data.observed_points),
-        pixels=cut(data.pixels),
-        truth=None,
-        joints=cut(data.joints),
-    )
-
-
 def station_information(
     setup: str,
     X: FloatArray,
@@ -491,7 +474,7 @@ def session_information(
     lin = replace(data, T_base_hand=H)
     out = []
     for i in range(data.n_stations):
-        _, J = stacked_jacobian(_one_station(lin, i), X, Y, residual, with_hands=True)
+        _, J = stacked_jacobian(lin.stations(slice(i, i + 1)), X, Y, residual, with_hands=True)
         out.append(_schur_hand(J))
     return np.stack(out) if out else np.zeros((0, 12, 12))
 
